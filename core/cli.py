@@ -2,6 +2,11 @@
 
 Errors exit non-zero with one line on stderr, never a traceback (``--debug`` shows it).
 Exit codes: 0 success, 1 bad input or settings, 2 usage, 3 internal error, 130 interrupted.
+
+The ``mesh`` options and the meshing/writing path are public so that the Blender command
+(``blender --command hexmesh``, :mod:`hexmesh_addon.cli_command`) shares them:
+:func:`add_mesh_arguments`, :func:`settings_from_args`, :func:`check_output`, :func:`write_hex`,
+:func:`write_report`, :func:`summary_line` and :func:`mesh_file` (all of them without bpy).
 """
 
 from __future__ import annotations
@@ -15,14 +20,23 @@ import time
 from .errors import HexMeshError
 from .settings import STAGES, Settings
 
+#: Settings fields set from the option of the same name (``None``: keep the default).
+SETTINGS_OPTIONS = ("resolution", "cell_size", "target_hexes", "max_refinement", "quality_target", "time_budget", "seed")
+
+#: The one-line message of a MemoryError (after ``error: ``).
+OUT_OF_MEMORY = "out of memory; lower the density (--resolution, --cell-size or --target-hexes)"
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m core", description="All-hex meshing of closed triangle surfaces.")
-    p.add_argument("--debug", action="store_true", help="show tracebacks of errors")
-    sub = p.add_subparsers(dest="command", required=True)
+def add_mesh_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the options of the ``mesh`` command to ``parser`` (and return it).
 
-    m = sub.add_parser("mesh", help="mesh a closed triangle surface")
+    ``input`` and ``-o/--output`` (required), the format options ``--element-type``,
+    ``--msh-version`` and ``--binary``, ``--stage``, ``--report``, one of ``--resolution`` /
+    ``--cell-size`` / ``--target-hexes``, ``--max-refinement``, ``--quality-target``,
+    ``--time-budget``, ``--seed``, ``--force`` and ``-q/--quiet``. Used by ``python -m core mesh``
+    and by the Blender command, so both accept exactly the same options.
+    """
+    m = parser
     m.add_argument("input", help="surface file: .raw, .stl, .obj, .off or .ply")
     m.add_argument(
         "-o", "--output", required=True,
@@ -37,11 +51,21 @@ def _parser() -> argparse.ArgumentParser:
     dens.add_argument("--cell-size", type=float, help="surface cell side in input units")
     dens.add_argument("--target-hexes", type=int, help="aim for this many hexes in the final mesh")
     m.add_argument("--max-refinement", type=int, help="extra levels for curvature/thickness (default 3)")
+    m.add_argument("--quality-target", type=float, help="min scaled Jacobian the optimiser aims for (default 0.65)")
     m.add_argument("--time-budget", type=float, help="optimisation time budget in seconds")
     m.add_argument("--seed", type=int, help="random seed (default 0)")
     m.add_argument("--binary", action="store_true", help="binary output (VTK legacy, Gmsh 4.1)")
     m.add_argument("--force", action="store_true", help="overwrite an existing output file")
     m.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    return parser
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m core", description="All-hex meshing of closed triangle surfaces.")
+    p.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    add_mesh_arguments(sub.add_parser("mesh", help="mesh a closed triangle surface"))
 
     s = sub.add_parser("sample", help="write a built-in sample surface (for demos and tests)")
     s.add_argument("name", choices=("sphere", "torus", "blob", "nested_spheres", "box"))
@@ -50,51 +74,100 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _settings_from(args) -> Settings:
+def settings_from_args(args) -> Settings:
+    """Validated :class:`~core.settings.Settings` from parsed ``mesh`` options.
+
+    ``args.stage`` is always used; every name in :data:`SETTINGS_OPTIONS` that is present on
+    ``args`` and not None overrides the default. Raises ValueError naming a bad field.
+    """
     changes = {"stage": args.stage}
-    for name in ("resolution", "cell_size", "target_hexes", "max_refinement", "time_budget", "seed"):
-        value = getattr(args, name)
+    for name in SETTINGS_OPTIONS:
+        value = getattr(args, name, None)
         if value is not None:
             changes[name] = value
     return Settings(**changes).validated()
 
 
-def _check_output(path: str, force: bool, allowed):
+def check_output(path: str, force: bool, allowed=None, what: str = "output") -> str:
+    """Check that ``path`` may be written before any work is done; returns its lower-case extension.
+
+    HexMeshError when ``allowed`` (extensions with the dot; None: any) lacks the extension, when
+    the file exists and ``force`` is false, or when its folder does not exist. ``what`` names
+    the file in the messages ("output", "report").
+    """
     ext = os.path.splitext(path)[1].lower()
-    if ext not in allowed:
-        raise HexMeshError(f"unsupported output format {ext or '(none)'!r}; use one of {', '.join(sorted(allowed))}")
+    if allowed is not None and ext not in allowed:
+        raise HexMeshError(f"unsupported {what} format {ext or '(none)'!r}; use one of {', '.join(sorted(allowed))}")
     if os.path.exists(path) and not force:
-        raise HexMeshError(f"output {path} exists; pass --force to overwrite it")
+        raise HexMeshError(f"{what} {path} exists; pass --force to overwrite it")
     parent = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(parent):
-        raise HexMeshError(f"output folder {parent} does not exist")
+        raise HexMeshError(f"{what} folder {parent} does not exist")
     return ext
 
 
-def _write_hex(path, ext, result, args):
-    from .exchange import write_hex_mesh
+def hex_write_options(ext: str, args) -> dict:
+    """The :func:`core.exchange.write_hex_mesh` options that the parsed ``args`` ask for.
 
+    ``--binary`` for ``.vtk`` and ``.msh``, ``--msh-version`` for ``.msh``, ``--element-type`` for
+    ``.inp``; options that do not apply to the format are ignored.
+    """
     options = {}
-    if ext == ".vtk" and args.binary:
+    binary = bool(getattr(args, "binary", False))
+    if ext == ".vtk" and binary:
         options["binary"] = True
     if ext == ".msh":
-        if args.msh_version:
+        if getattr(args, "msh_version", None):
             options["version"] = args.msh_version
-        if args.binary:
+        if binary:
             options["binary"] = True
-    if ext == ".inp" and args.element_type:
+    if ext == ".inp" and getattr(args, "element_type", None):
         options["element_type"] = args.element_type
-    write_hex_mesh(path, result.points, result.hexes, cell_data=result.cell_data, **options)
+    return options
 
 
-def _cmd_mesh(args) -> int:
-    from .exchange import read_surface
+def write_hex(path: str, ext: str, result, args) -> None:
+    """Write ``result`` (a :class:`~core.pipeline` result with ``points``, ``hexes`` and
+    ``cell_data``) to ``path`` in the format of ``ext`` (from :func:`check_output`), atomically,
+    with the format options of ``args`` (:func:`hex_write_options`)."""
+    from .exchange import write_hex_mesh
+
+    write_hex_mesh(path, result.points, result.hexes, cell_data=result.cell_data, **hex_write_options(ext, args))
+
+
+def write_report(path: str, report: dict) -> None:
+    """Write ``report`` as indented JSON to ``path`` atomically (``path.part``, then ``os.replace``)."""
+    tmp = path + ".part"
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(report, f, indent=2)
+    os.replace(tmp, path)
+
+
+def summary_line(report: dict, output: str) -> str:
+    """The one line printed after meshing: counts, quality, time and the output file."""
+    r = report
+    return (
+        f"{r['n_hexes']} hexes, {r['n_vertices']} vertices, min SJ {r['min_sj']:.4f}, "
+        f"mean SJ {r['mean_sj']:.4f}, {r['seconds_total']:.2f} s -> {output}"
+    )
+
+
+def mesh_file(args, out=None, err=None) -> dict:
+    """Mesh ``args.input`` into ``args.output`` (options of :func:`add_mesh_arguments`).
+
+    Settings and the output files are checked before the surface is read; progress lines (unless
+    ``args.quiet``) and warnings go to ``err``, the summary line to ``out`` (default: the
+    current ``sys.stderr`` / ``sys.stdout``). Returns the report (the core's report plus the
+    absolute ``input`` and ``output`` paths), also written to ``args.report`` if given. Errors
+    propagate (HexMeshError or ValueError for bad input or settings).
+    """
+    from .exchange import HEX_FORMATS, read_surface
     from .pipeline import generate
 
-    settings = _settings_from(args)
-    from .exchange import HEX_FORMATS
-
-    ext = _check_output(args.output, args.force, HEX_FORMATS)
+    out = out if out is not None else sys.stdout
+    err = err if err is not None else sys.stderr
+    settings = settings_from_args(args)
+    ext = check_output(args.output, args.force, HEX_FORMATS)
     if args.report and os.path.exists(args.report) and not args.force:
         raise HexMeshError(f"report {args.report} exists; pass --force to overwrite it")
     t0 = time.perf_counter()
@@ -102,23 +175,21 @@ def _cmd_mesh(args) -> int:
 
     def progress(stage, fraction, message):
         if not args.quiet and fraction == 0.0:
-            print(f"[{time.perf_counter() - t0:7.2f}s] {message}", file=sys.stderr)
+            print(f"[{time.perf_counter() - t0:7.2f}s] {message}", file=err)
 
     result = generate(surface, settings, progress=progress)
-    _write_hex(args.output, ext, result, args)
+    write_hex(args.output, ext, result, args)
     report = dict(result.report, input=os.path.abspath(args.input), output=os.path.abspath(args.output))
     if args.report:
-        tmp = args.report + ".part"
-        with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(report, f, indent=2)
-        os.replace(tmp, args.report)
-    r = result.report
-    for warning in r.get("warnings", []):
-        print(f"warning: {warning}", file=sys.stderr)
-    print(
-        f"{r['n_hexes']} hexes, {r['n_vertices']} vertices, min SJ {r['min_sj']:.4f}, "
-        f"mean SJ {r['mean_sj']:.4f}, {r['seconds_total']:.2f} s -> {args.output}"
-    )
+        write_report(args.report, report)
+    for warning in result.report.get("warnings", []):
+        print(f"warning: {warning}", file=err)
+    print(summary_line(result.report, args.output), file=out)
+    return report
+
+
+def _cmd_mesh(args) -> int:
+    mesh_file(args)
     return 0
 
 
@@ -158,7 +229,7 @@ def main(argv=None) -> int:
         print("error: interrupted", file=sys.stderr)
         return 130
     except MemoryError:
-        print("error: out of memory; lower the density (--resolution, --cell-size or --target-hexes)", file=sys.stderr)
+        print(f"error: {OUT_OF_MEMORY}", file=sys.stderr)
         return 1
     except Exception as exc:  # never a traceback for users
         if args.debug:

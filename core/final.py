@@ -6,8 +6,11 @@
    buffer layer of its own that overlaps the main one); a solid without a core is reported;
 4. normal restriction (:mod:`.restriction`), then step 3 again;
 5. buffer layer (:mod:`.buffer`), surface nodes at their closest surface points;
-6. Laplacian relaxation of the outer layers (:mod:`.smoothing`), global untangling and
-   mean-ratio smoothing of the bad region (:mod:`.untangle`);
+6. Laplacian relaxation of the outer layers (:mod:`.smoothing`) and global untangling of the
+   inverted region (:mod:`.untangle`). A further mean-ratio smoothing pass of the region below
+   SJ 0.5 used to follow; it was dropped after measurement: with the same optimiser budget it
+   left the final min SJ unchanged (bone 0.596 vs 0.595, kitten 0.535 vs 0.532, bunny 0.545 vs
+   0.543 at the authors' counts) while costing 3-44 s (bunny at default density: 44 s);
 7. Jacobian-controlled optimisation with a monotone min-SJ guarantee (:mod:`.optimize`).
 
 All coordinates are in input units. Hex kinds in ``cell_data["kind"]``: the dual kinds of
@@ -28,7 +31,7 @@ from .smoothing import relax_outer_layers
 from .solids import solid_of_shell
 from .thickness import cast_rays
 from .topology import hex_components
-from .untangle import untangle, untangle_rounds
+from .untangle import untangle_rounds
 
 KIND_BUFFER = 7
 
@@ -137,13 +140,7 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
         "untangle", untangle_rounds, relaxed, layer.hexes, layer.surface_nodes, closest_with_normal, cancel=runner.cancel
     )
 
-    def smooth(p):
-        # mean-ratio smoothing of the region below SJ 0.5 (same energy, small delta)
-        return untangle(p, layer.hexes, layer.surface_nodes, closest_with_normal, bad_sj=0.5, rings=1,
-                        deltas=(1e-4,), maxiter=60, cancel=runner.cancel)
-
-    smoothed, smooth_report = runner.timed("smooth", smooth, untangled)
-    layer.points = smoothed
+    layer.points = untangled
     options = OptimizeOptions(target_sj=settings.quality_target, time_budget=settings.time_budget, seed=settings.seed)
 
     def run_opt():
@@ -166,7 +163,6 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
         "n_solids_meshed": len(solids),
         "restriction": restrict_report,
         "untangle": untangle_report,
-        "smooth": smooth_report,
         "optimisation": opt_report,
     }
     return new_points, layer.hexes, {"kind": out_kind.astype(np.int32)}

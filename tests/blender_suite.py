@@ -778,6 +778,43 @@ def cli_command():
     expect_equal(cli.run([str(TMP / "missing.stl"), "-o", str(TMP / "x.vtk"), "-q"]), 1, "missing input")
     expect_equal(cli.run([src]), 2, "missing -o is a usage error")
     expect_equal(cli.run([src, "-o", str(TMP / "x.obj"), "-q"]), 1, "bad output format")
+    # every format of `python -m core mesh` (shared options and writer): Abaqus, parsed back here
+    inp, report_path = TMP / "ico_hex.inp", TMP / "ico_hex.json"
+    code = cli.run([src, "-o", str(inp), "--stage", "dual", "--resolution", "8", "--element-type", "C3D8R",
+                    "--report", str(report_path), "-q"])
+    expect_equal(code, 0, "exit code (.inp)")
+    expect_equal(counts(), before, "the command must not touch the scene (.inp)")
+    nodes, elements = _abaqus_nodes_and_elements(inp.read_text())
+    expect_equal(elements[0], "C3D8R", "Abaqus element type")
+    expect_arrays(elements[1], core.hexes, "CLI .inp hexes")
+    expect(np.allclose(nodes, core.points, rtol=1e-11, atol=1e-12), "CLI .inp node coordinates")
+    report = __import__("json").loads(report_path.read_text())
+    expect_equal((report["n_hexes"], report["n_vertices"]), core.hexes.shape[:1] + core.points.shape[:1], "report counts")
+    expect_equal(report["output"], os.path.abspath(inp), "report output path")
+    # medit, read back with the core reader; Gmsh 2.2 (header only)
+    medit = str(TMP / "ico_hex.mesh")
+    expect_equal(cli.run([src, "-o", medit, "--stage", "dual", "--resolution", "8", "-q"]), 0, "exit code (.mesh)")
+    expect_arrays(mod("core.exchange").read_hex_mesh(medit)[1], core.hexes, "CLI .mesh hexes")
+    msh = TMP / "ico_hex.msh"
+    expect_equal(cli.run([src, "-o", str(msh), "--stage", "dual", "--resolution", "8", "--msh-version", "2.2", "-q"]), 0, "exit code (.msh)")
+    expect(msh.read_text().startswith("$MeshFormat\n2.2 0 8\n"), "Gmsh 2.2 header")
+    expect_equal(counts(), before, "the command must not touch the scene (all formats)")
+    expect_equal(cli.run([src, "-o", str(TMP / "y.vtk"), "--report", str(report_path), "-q"]), 1, "existing report without --force")
+    expect_equal(cli.run([src, "-o", str(TMP / "y.vtk"), "--msh-version", "3"]), 2, "bad --msh-version is a usage error")
+    expect(not (TMP / "y.vtk").exists(), "nothing written after an error")
+
+
+def _abaqus_nodes_and_elements(text):
+    """``(nodes (V, 3), (element type, hexes (H, 8) 0-based))`` from an Abaqus .inp written by the core."""
+    import re
+
+    node_block = re.search(r"^\*NODE\n((?:[^*].*\n)*)", text, re.M).group(1)
+    element = re.search(r"^\*ELEMENT, TYPE=(\w+), ELSET=ALL_HEXES\n((?:[^*].*\n)*)", text, re.M)
+    nodes = np.array([[float(x) for x in line.split(",")] for line in node_block.splitlines()])
+    hexes = np.array([[int(x) for x in line.split(",")] for line in element.group(2).splitlines()])
+    expect_arrays(nodes[:, 0], np.arange(1, len(nodes) + 1), "node ids")
+    expect_arrays(hexes[:, 0], np.arange(1, len(hexes) + 1), "element ids")
+    return nodes[:, 1:], (element.group(1), hexes[:, 1:] - 1)
 
 
 @check

@@ -1,5 +1,8 @@
 """Command line: success paths, JSON report, and one-line errors with non-zero exits."""
 
+import argparse
+import importlib
+import importlib.util
 import json
 import subprocess
 import sys
@@ -8,8 +11,10 @@ import numpy as np
 import pytest
 
 from conftest import REPO, SURFACES
+from core import cli as core_cli
+from core.exchange import read_hex_mesh, write_surface
 from core.exchange import vtk as vtk_io
-from core.exchange import write_surface
+from core.settings import Settings
 from core.samples import box, icosphere
 
 
@@ -71,6 +76,8 @@ def test_output_in_input_units(tmp_path):
         (["mesh", "{tmp}/box.stl", "-o", "{tmp}/exists.vtk"], "exists"),
         (["mesh", "{tmp}/box.stl", "-o", "{tmp}/x.vtk", "--resolution", "0"], "resolution"),
         (["mesh", "{tmp}/box.stl", "-o", "{tmp}/nofolder/x.vtk"], "does not exist"),
+        (["mesh", "{tmp}/box.stl", "-o", "{tmp}/x.vtk", "--quality-target", "1.5"], "quality_target"),
+        (["mesh", "{tmp}/box.stl", "-o", "{tmp}/x.msh", "--stage", "dual", "--report", "{tmp}/exists.vtk"], "report"),
     ],
 )
 def test_errors_are_one_line_without_traceback(tmp_path, args, message):
@@ -119,3 +126,156 @@ def test_thin_wall_warning_is_printed(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "warning: wall or gap of" in r.stderr, r.stderr
     assert "1 of 2 solids got no core mesh" in r.stderr, r.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# every hex format, and the option builder shared with ``blender --command hexmesh``
+
+
+def _option_signature(parser):
+    """``{option or positional: (dest, type, choices, default, required, nargs, action class)}``
+    plus the mutually exclusive groups, for comparing two parsers."""
+    options = {}
+    for action in parser._actions:
+        if isinstance(action, argparse._HelpAction):
+            continue
+        key = tuple(action.option_strings) or action.dest
+        options[key] = (
+            action.dest, action.type, tuple(action.choices or ()), action.default, action.required,
+            action.nargs, type(action).__name__,
+        )
+    groups = sorted(sorted(a.dest for a in g._group_actions) for g in parser._mutually_exclusive_groups)
+    return options, groups
+
+
+def _core_mesh_parser():
+    parser = core_cli._parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices["mesh"]
+
+
+_ADDON = "hexmesh_extension_under_test"
+
+
+def _addon_cli_command():
+    """``hexmesh_addon.cli_command`` imported the way Blender does (the repository root as one
+    package, ``core`` a sibling of ``hexmesh_addon``) but without bpy: the module needs none."""
+    if _ADDON not in sys.modules:
+        spec = importlib.util.spec_from_file_location(
+            _ADDON, REPO / "__init__.py", submodule_search_locations=[str(REPO)]
+        )
+        package = importlib.util.module_from_spec(spec)
+        sys.modules[_ADDON] = package
+        spec.loader.exec_module(package)
+    return importlib.import_module(f"{_ADDON}.hexmesh_addon.cli_command")
+
+
+def test_shared_builder_gives_the_same_options():
+    core_parser = _core_mesh_parser()
+    options, groups = _option_signature(core_parser)
+    # the options `python -m core mesh` always had, plus --quality-target
+    assert set(options) == {
+        "input", ("-o", "--output"), ("--element-type",), ("--msh-version",), ("--stage",), ("--report",),
+        ("--resolution",), ("--cell-size",), ("--target-hexes",), ("--max-refinement",), ("--quality-target",),
+        ("--time-budget",), ("--seed",), ("--binary",), ("--force",), ("-q", "--quiet"),
+    }
+    assert groups == [["cell_size", "resolution", "target_hexes"]]
+    assert options[("-o", "--output")][4] is True
+    assert options[("--stage",)][2:4] == (("octree", "dual", "final"), "final")
+    # a fresh parser built with the public builder is the same
+    assert _option_signature(core_cli.add_mesh_arguments(argparse.ArgumentParser())) == (options, groups)
+    # and so is the Blender command's (it only has its own program name)
+    blender_parser = _addon_cli_command().build_parser()
+    assert _option_signature(blender_parser) == (options, groups)
+    assert blender_parser.prog == "blender --command hexmesh"
+
+
+def test_settings_from_args():
+    parser = core_cli.add_mesh_arguments(argparse.ArgumentParser())
+    args = parser.parse_args(["in.stl", "-o", "out.inp", "--stage", "dual", "--cell-size", "0.5",
+                              "--max-refinement", "2", "--quality-target", "0.5", "--time-budget", "7", "--seed", "3"])
+    s = core_cli.settings_from_args(args)
+    assert (s.stage, s.cell_size, s.max_refinement, s.quality_target, s.time_budget, s.seed) == ("dual", 0.5, 2, 0.5, 7.0, 3)
+    assert s.resolution == Settings().resolution and s.target_hexes is None
+    with pytest.raises(ValueError, match="quality_target"):
+        core_cli.settings_from_args(parser.parse_args(["in.stl", "-o", "o.vtk", "--quality-target", "1.5"]))
+    assert core_cli.hex_write_options(".msh", parser.parse_args(["i", "-o", "o.msh", "--binary", "--msh-version", "4.1"])) == {
+        "version": "4.1", "binary": True}
+    assert core_cli.hex_write_options(".inp", parser.parse_args(["i", "-o", "o.inp", "--binary", "--element-type", "C3D8I"])) == {
+        "element_type": "C3D8I"}
+    assert core_cli.hex_write_options(".vtu", parser.parse_args(["i", "-o", "o.vtu", "--binary"])) == {}
+
+
+def _meshio_hexes(path):
+    meshio = pytest.importorskip("meshio")
+    m = meshio.read(path)
+    blocks = [c.data for c in m.cells if c.type == "hexahedron"]
+    return m.points, np.concatenate(blocks)
+
+
+@pytest.mark.parametrize(
+    "name, extra",
+    [
+        ("s.inp", ["--element-type", "C3D8R"]),
+        ("s.msh", ["--binary"]),
+        ("s.msh", ["--msh-version", "2.2"]),
+        ("s.mesh", []),
+        ("s.bdf", []),
+    ],
+)
+def test_mesh_writes_other_formats(tmp_path, sphere_stl, name, extra):
+    out, rep = tmp_path / name, tmp_path / "s.json"
+    r = run_cli("mesh", sphere_stl, "-o", out, "--stage", "dual", "--resolution", "8", "--report", rep, "-q", *extra)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == ""  # -q: no progress lines
+    report = json.loads(rep.read_text())
+    assert r.stdout.strip().startswith(f"{report['n_hexes']} hexes, {report['n_vertices']} vertices, min SJ ")
+    assert r.stdout.strip().endswith(f"-> {out}")
+    if name.endswith(".inp"):
+        assert "*ELEMENT, TYPE=C3D8R, ELSET=ALL_HEXES" in out.read_text()
+    if "2.2" in extra:
+        assert out.read_text().startswith("$MeshFormat\n2.2 0 8\n")
+        return  # meshio 5.3.5 cannot read 2.2 files with $ElementData (see test_formats.py)
+    if name.endswith(".mesh"):
+        points, hexes, _ = read_hex_mesh(out)
+    else:
+        points, hexes = _meshio_hexes(out)
+    assert hexes.shape == (report["n_hexes"], 8) and len(points) == report["n_vertices"]
+
+
+def test_blender_command_writes_every_core_format_without_blender(tmp_path, sphere_stl):
+    """``cli_command.run`` outside Blender (it needs no bpy): same formats, same checks."""
+    import io
+
+    command = _addon_cli_command()
+    out, err = io.StringIO(), io.StringIO()
+    inp = tmp_path / "b.inp"
+    code = command.run([str(sphere_stl), "-o", str(inp), "--stage", "dual", "--resolution", "8",
+                        "--element-type", "C3D8I", "-q"], out=out, err=err)
+    assert code == 0, err.getvalue()
+    assert "*ELEMENT, TYPE=C3D8I, ELSET=ALL_HEXES" in inp.read_text()
+    points, hexes = _meshio_hexes(inp)
+    assert out.getvalue().startswith(f"{len(hexes)} hexes, {len(points)} vertices")
+    vtk_out = tmp_path / "b.vtk"
+    assert run_cli("mesh", sphere_stl, "-o", vtk_out, "--stage", "dual", "--resolution", "8", "-q").returncode == 0
+    np.testing.assert_array_equal(hexes, vtk_io.read_vtk(vtk_out)[1])  # same mesh as `python -m core mesh`
+
+    def run(*args):
+        err = io.StringIO()
+        return command.run([str(a) for a in args], out=io.StringIO(), err=err), err.getvalue()
+
+    (tmp_path / "old.json").write_text("keep")
+    for args, code, message in [
+        ((sphere_stl, "-o", inp, "-q"), 1, "exists; pass --force"),
+        ((sphere_stl, "-o", tmp_path / "x.xyz", "-q"), 1, "unsupported output format"),
+        ((sphere_stl, "-o", tmp_path / "x.vtk", "--report", tmp_path / "old.json"), 1, "report"),
+        ((sphere_stl, "-o", tmp_path / "x.vtk", "--report", tmp_path / "none" / "r.json"), 1, "does not exist"),
+        ((sphere_stl, "-o", tmp_path / "x.vtk", "--quality-target", "2"), 1, "quality_target"),
+        ((tmp_path / "missing.stl", "-o", tmp_path / "x.vtk"), 1, "not found"),
+        ((sphere_stl,), 2, "required"),
+        ((sphere_stl, "-o", tmp_path / "x.vtk", "--resolution", "8", "--cell-size", "1"), 2, "not allowed"),
+    ]:
+        got, text = run(*args)
+        assert got == code and message in text and "Traceback" not in text, (args, got, text)
+    assert (tmp_path / "old.json").read_text() == "keep"
+    assert not (tmp_path / "x.vtk").exists()
