@@ -78,7 +78,12 @@ A *sweep* is one step of the driver; ``report["history"]`` holds the min SJ afte
    neighbour, toward the mean of their edge neighbours), relaxation 1, 0.5 or 0.25 (largest
    accepted): when untangling ends and every ``smooth_every`` vertex sweeps. It evens out the
    node spacing of the buffer layer.
-4. **Stopping**: min SJ >= ``target_sj`` -> ``"target reached"``; ``patience`` sweeps without
+4. **Max-min polish** (:mod:`core.maxmin`, option ``polish``): from the best state, sequential
+   linear programs raise the minimum over all hexes near it at once (the sweeps leave many
+   hexes at one floor value, which only a coupled move can lift); ``polish_share`` of the time
+   budget is kept for it. Measured at the authors' counts (bone, kitten): +0.02-0.035 min SJ
+   in 3-7 s, more than 20 further seconds of sweeps gave.
+5. **Stopping**: min SJ >= ``target_sj`` -> ``"target reached"``; ``patience`` sweeps without
    progress (min SJ, or min SJ of the untangled hexes, up by ``min_gain``; 0.5% fewer hexes
    below the target; fewer tangled hexes) in the last phase -> ``"no progress"``;
    ``max_sweeps`` -> ``"sweep limit"``; the time budget (polled between L-BFGS trials and
@@ -107,6 +112,7 @@ import numpy as np
 from . import quality as _q
 from .coloring import conflict_graph, independent_sets
 from .errors import CancelledError
+from .maxmin import polish_min_sj
 
 __all__ = [
     "OptimizeOptions",
@@ -187,6 +193,10 @@ class OptimizeOptions:
     * ``global_iterations``: L-BFGS iterations per global sweep (0: vertex sweeps only).
     * ``smooth_every``: smart-Laplacian pass of the outer two layers every this many vertex
       sweeps (0: only when untangling ends; needs surface nodes).
+    * ``polish``: finish with the max-min LP polish (:mod:`core.maxmin`) from the best state;
+      ``polish_share`` of ``time_budget`` is kept for it (the sweeps get the rest), and
+      ``polish_edge_ratio`` is its edge-ratio cap (a hex may not exceed ``max(its ratio,
+      cap)``).
     """
 
     target_sj: float = 0.65
@@ -204,6 +214,9 @@ class OptimizeOptions:
     edge_spread: float = 2.0
     global_iterations: int = 10
     smooth_every: int = 3
+    polish: bool = True
+    polish_share: float = 0.2
+    polish_edge_ratio: float = 6.0
 
     def validated(self) -> "OptimizeOptions":
         if not (-1.0 < self.target_sj <= 1.0):
@@ -220,6 +233,8 @@ class OptimizeOptions:
             raise ValueError("edge_weight must be >= 0 and edge_spread >= 1")
         if int(self.global_iterations) < 0 or int(self.smooth_every) < 0:
             raise ValueError("global_iterations and smooth_every must be >= 0")
+        if not (0.0 <= self.polish_share < 1.0 and self.polish_edge_ratio >= 1.0):
+            raise ValueError("polish_share must lie in [0, 1) and polish_edge_ratio be >= 1")
         return self
 
 
@@ -535,6 +550,8 @@ class _Optimizer:
         self.alpha = np.full(len(points), _ALPHA0)
         self.rng = np.random.default_rng(options.seed)
         self.t0 = time.perf_counter()
+        # the sweeps' share of the time budget (the rest is kept for the max-min polish)
+        self.budget = options.time_budget * ((1.0 - options.polish_share) if options.polish else 1.0)
         self.sj = _q.scaled_jacobian(points, hexes) if len(hexes) else np.zeros(0)
         self.t_obj = options.target_sj + options.margin
         self.log_spread = math.log(options.edge_spread)
@@ -554,7 +571,7 @@ class _Optimizer:
         """Cancel check (raises) and time check (False once the budget is spent)."""
         if self.cancel is not None and self.cancel():
             raise CancelledError("mesh optimisation cancelled")
-        if self.elapsed() > self.o.time_budget:
+        if self.elapsed() > self.budget:
             self.timed_out = True
         return not self.timed_out
 
@@ -590,16 +607,20 @@ class _Optimizer:
         adj = conflict_graph(owner, hx, len(verts), len(self.hexes))
         return [verts[c] for c in independent_sets(adj, rng=self.rng)]
 
-    def normals(self, verts):
-        """Unit rough normals (k,3) of surface vertices: away from their non-surface neighbours."""
+    def normals(self, verts, points=None):
+        """Unit rough normals (k,3) of surface vertices: away from their non-surface neighbours.
+
+        ``points``: node positions to use (default: the current state ``self.P``).
+        """
+        P = self.P if points is None else points
         owner, nb, _ = _gather(self.topo.vv_ptr, self.topo.vv_nbr, verts)
         w = (~self.surface[nb]).astype(np.float64)
         sw = np.bincount(owner, weights=w, minlength=len(verts))
-        mean = np.stack([np.bincount(owner, weights=w * self.P[nb, k], minlength=len(verts))
+        mean = np.stack([np.bincount(owner, weights=w * P[nb, k], minlength=len(verts))
                          for k in range(3)], axis=1)
         n = np.zeros((len(verts), 3))
         ok = sw > 0
-        n[ok] = self.P[verts[ok]] - mean[ok] / sw[ok, None]
+        n[ok] = P[verts[ok]] - mean[ok] / sw[ok, None]
         return _unit(n)
 
     def active_vertices(self, hex_mask, rings=0):
@@ -1198,7 +1219,7 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
         if key(st) > key(best):
             best, best_P = st, opt.P.copy()
         if progress is not None:
-            frac = max(sweeps / max(o.max_sweeps, 1), opt.elapsed() / max(o.time_budget, 1e-9))
+            frac = max(sweeps / max(o.max_sweeps, 1), opt.elapsed() / max(opt.budget, 1e-9))
             if target > min0:
                 frac = max(frac, (mn - min0) / (target - min0))
             progress(min(1.0, float(frac)), f"sweep {sweeps} ({phase}, {kind}): min SJ {mn:.4f} "
@@ -1239,6 +1260,18 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
     else:
         final_P = opt.P
         sj_final = opt.sj
+    polish_report = None
+    if o.polish and stop != STOP_TARGET and len(hx) and sj_final.min() > o.untangle_sj:
+        if progress is not None:
+            progress(0.95, f"max-min polish from min SJ {float(sj_final.min()):.4f}")
+        final_P, polish_report = polish_min_sj(
+            final_P, hx, opt.movable, surface, project,
+            lambda pts, verts: opt.normals(verts, pts),
+            edge_ratio_cap=o.polish_edge_ratio,
+            deadline=lambda: opt.elapsed() > o.time_budget,
+            cancel=cancel,
+        )
+        sj_final = _q.scaled_jacobian(final_P, hx)
     report.update({
         "stop_reason": stop,
         "sweeps": int(sweeps),
@@ -1257,6 +1290,7 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
         "history_untangled": [float(x) for x in history_valid],
         "history_below_target": [int(x) for x in history_below],
         "history_phase": history_phase,
+        "polish": polish_report,
     })
     if progress is not None:
         progress(1.0, f"optimisation: {stop}, min SJ {report['min_sj_after']:.4f}")

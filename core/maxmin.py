@@ -1,0 +1,197 @@
+"""Max-min polish of a hex mesh: raise the minimum scaled Jacobian by sequential linear programs.
+
+After the optimiser (:mod:`.optimize`) has stalled, many hexes sit at the same floor value:
+raising the minimum needs many nodes to move together, which per-vertex moves cannot do and a
+smooth energy only approximates. Each iteration here solves the first-order model of the
+max-min problem exactly, over every node of the hexes near the minimum at once::
+
+    maximise  t
+    subject to  SJ_f(x) + grad SJ_f(x) . dx  >=  t     for every frame f (of the 9 of each
+                                                        affected hex) with SJ_f < min + delta_c
+                |dx_i| <= r h_i  (per component)        trust region, h_i = local edge length
+
+(``scipy.optimize.linprog``, HiGHS interior point). The variables are the displacements of the nodes of
+the hexes with SJ < min + ``delta``: three per interior node, two (tangent-plane coordinates,
+then projected back onto the surface) per surface node. A step is kept only if, evaluated
+exactly, the minimum SJ of the affected hexes rises and no hex's edge ratio exceeds
+``max(its old ratio, edge_ratio_cap)``; the trust radius grows by 1.5 on success and halves on
+failure. So the global minimum SJ never decreases.
+
+Units and conventions: points in input units; the LP variables are displacements divided by
+the local edge length (dimensionless, so the LP is scale-free); hexes in VTK_HEXAHEDRON order;
+SJ is the 9-frame Verdict scaled Jacobian (:mod:`.quality`). The run is deterministic (HiGHS
+on identical input gives identical output) and polls ``cancel`` and ``deadline`` every
+iteration.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.optimize import linprog
+from scipy.sparse import csr_matrix
+
+from . import quality as _q
+from .errors import CancelledError
+
+GROW, SHRINK = 1.5, 0.5
+#: Seconds per LP solve; a solve that hits it counts as a failed step (the radius shrinks).
+LP_TIME_LIMIT = 10.0
+
+
+def _vertex_hex_csr(hexes, n):
+    flat = hexes.ravel()
+    order = np.argsort(flat, kind="stable")
+    ptr = np.searchsorted(flat[order], np.arange(n + 1))
+    return ptr, order // 8
+
+
+def _hexes_of(ptr, hex_of, verts):
+    starts, ends = ptr[verts], ptr[verts + 1]
+    counts = ends - starts
+    first = np.cumsum(counts) - counts
+    pos = np.repeat(starts - first, counts) + np.arange(int(counts.sum()))
+    return np.unique(hex_of[pos])
+
+
+def _tangent_bases(normals):
+    """(k, 3, 2) orthonormal tangent-plane bases for unit normals (k, 3)."""
+    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    t1 = np.cross(normals, helper)
+    t1 /= np.maximum(np.linalg.norm(t1, axis=1), 1e-300)[:, None]
+    t2 = np.cross(normals, t1)
+    return np.stack([t1, t2], axis=2)
+
+
+def _mean_edge(points, hexes):
+    c = points[hexes]
+    e = c[:, _q.HEX_EDGES[:, 1]] - c[:, _q.HEX_EDGES[:, 0]]
+    return np.sqrt((e * e).sum(axis=2)).mean(axis=1)
+
+
+def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_ratio_cap=6.0,
+                  edge_ratio_soft=4.0, soft_fraction=0.005, delta=0.03, delta_c=0.15, radius=0.05, max_radius=0.3, min_radius=1e-4,
+                  max_iterations=200, deadline=None, cancel=None):
+    """Raise the min SJ of ``hexes`` by sequential LPs; returns ``(points, report)``.
+
+    ``points`` (V, 3) input units (not modified); ``movable`` (V,) bool nodes that may move;
+    ``surface`` (V,) bool nodes kept on the surface by ``project((k,3)) -> (k,3)`` closest
+    points; ``normals(points, verts) -> (k,3)`` unit surface normals at the surface nodes
+    ``verts`` of the mesh at ``points`` (their tangent planes). ``deadline() -> bool`` true once time is up; ``cancel() -> bool`` raises
+    :class:`~core.errors.CancelledError`. Stops when the trust radius falls below
+    ``min_radius`` (a first-order max-min point), after ``max_iterations``, at the deadline,
+    or when some hex is inverted (the polish needs a valid mesh). The report has
+    ``min_sj_before``/``after``, ``iterations``, ``accepted``, ``seconds`` and ``stop_reason``.
+
+    Edge ratios: no hex may exceed ``max(its ratio, edge_ratio_cap)``, and the number of hexes
+    above ``edge_ratio_soft`` may not grow beyond ``max(its initial value, soft_fraction *
+    n_hexes)`` (so a 99th percentile below ``edge_ratio_soft`` stays below it).
+    """
+    t0 = time.perf_counter()
+    P = np.array(points, dtype=np.float64, copy=True)
+    H = np.asarray(hexes, dtype=np.int64)
+    movable = np.asarray(movable, dtype=bool)
+    surface = np.asarray(surface, dtype=bool)
+    report = {"iterations": 0, "accepted": 0}
+    if len(H) == 0:
+        report.update(min_sj_before=1.0, min_sj_after=1.0, seconds=0.0, stop_reason="empty mesh")
+        return P, report
+    sj = _q.scaled_jacobian(P, H)
+    er = _q.edge_ratio(P, H)
+    report["min_sj_before"] = float(sj.min())
+    n_soft = int(np.count_nonzero(er > edge_ratio_soft))
+    soft_limit = max(n_soft, int(soft_fraction * len(H)))
+    ptr, hex_of = _vertex_hex_csr(H, len(P))
+    stop = "iteration limit"
+    if sj.min() <= 0:
+        stop = "inverted hexes"
+        max_iterations = 0
+    for it in range(max_iterations):
+        if cancel is not None and cancel():
+            raise CancelledError("mesh optimisation cancelled")
+        if deadline is not None and deadline():
+            stop = "time budget"
+            break
+        if radius < min_radius:
+            stop = "converged"
+            break
+        report["iterations"] = it + 1
+        m = float(sj.min())
+        low = np.flatnonzero(sj < m + delta)
+        nodes = np.unique(H[low].ravel())
+        nodes = nodes[movable[nodes]]
+        if len(nodes) == 0:
+            stop = "no movable node"
+            break
+        affected = _hexes_of(ptr, hex_of, nodes)
+        HA = H[affected]
+        frame_sj = _q.frame_scaled_jacobians(P, HA)  # (a, 9)
+        rows_hex, rows_frame = np.nonzero(frame_sj < m + delta_c)
+        grads = _q.frame_scaled_jacobian_gradients(P, HA)[rows_hex, rows_frame]  # (r, 8, 3)
+        loc = np.full(len(P), -1, dtype=np.int64)
+        loc[nodes] = np.arange(len(nodes))
+        # local edge length per node: the largest mean edge of its low hexes
+        h = np.zeros(len(nodes))
+        lh = loc[H[low]]
+        np.maximum.at(h, lh[lh >= 0], np.repeat(_mean_edge(P, H[low]), 8)[(lh >= 0).ravel()])
+        on_s = surface[nodes]
+        # displacement basis per node (3 x k): identity for interior nodes, tangent plane on the surface
+        basis = np.broadcast_to(np.eye(3), (len(nodes), 3, 3)).copy()
+        if on_s.any():
+            basis[on_s, :, :2] = _tangent_bases(np.asarray(normals(P, nodes[on_s]), dtype=np.float64))
+            basis[on_s, :, 2] = 0.0
+        n_var = np.where(on_s, 2, 3)
+        offset = np.concatenate([[0], np.cumsum(n_var)])
+        n_cols = int(offset[-1]) + 1  # + t
+        slot_node = loc[HA[rows_hex]]  # (r, 8)
+        r_idx, k_idx = np.nonzero(slot_node >= 0)
+        li = slot_node[r_idx, k_idx]
+        # coefficient of variable d of node li: grad . basis[:, d] * h (dimensionless variables)
+        coef = np.einsum("rc,rcd->rd", grads[r_idx, k_idx], basis[li]) * h[li, None]
+        use = np.arange(3)[None, :] < n_var[li, None]
+        rows = np.broadcast_to(r_idx[:, None], use.shape)[use]
+        cols = (offset[li][:, None] + np.arange(3)[None, :])[use]
+        n_rows = len(rows_hex)
+        A = csr_matrix(
+            (np.concatenate([-coef[use], np.ones(n_rows)]),
+             (np.concatenate([rows, np.arange(n_rows)]), np.concatenate([cols, np.full(n_rows, n_cols - 1)]))),
+            shape=(n_rows, n_cols),
+        )
+        b = frame_sj[rows_hex, rows_frame]
+        bounds = np.full((n_cols, 2), [-radius, radius])
+        bounds[-1] = (-1.0, 1.0)
+        c = np.zeros(n_cols)
+        c[-1] = -1.0
+        # interior point: HiGHS' dual simplex was seen cycling on these degenerate LPs
+        res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs-ipm",
+                      options={"time_limit": LP_TIME_LIMIT})
+        if res.status != 0 or res.x is None:
+            radius *= SHRINK
+            continue
+        y = res.x[:-1]
+        dx = np.zeros((len(nodes), 3))
+        for d in range(3):
+            has = n_var > d
+            dx[has] += (y[offset[:-1][has] + d] * h[has])[:, None] * basis[has, :, d]
+        trial = P.copy()
+        trial[nodes] += dx
+        if on_s.any():
+            trial[nodes[on_s]] = np.asarray(project(trial[nodes[on_s]]), dtype=np.float64)
+        sj_new = _q.scaled_jacobian(trial, HA)
+        er_new = _q.edge_ratio(trial, HA)
+        ok_er = np.all(er_new <= np.maximum(er[affected], edge_ratio_cap))
+        n_soft_new = n_soft + int(np.count_nonzero(er_new > edge_ratio_soft)) \
+            - int(np.count_nonzero(er[affected] > edge_ratio_soft))
+        ok_er = ok_er and n_soft_new <= soft_limit
+        if sj_new.min() > sj[affected].min() and ok_er:
+            n_soft = n_soft_new
+            P = trial
+            sj[affected] = sj_new
+            er[affected] = er_new
+            report["accepted"] += 1
+            radius = min(radius * GROW, max_radius)
+        else:
+            radius *= SHRINK
+    report.update(min_sj_after=float(sj.min()), seconds=round(time.perf_counter() - t0, 4), stop_reason=stop)
+    return P, report

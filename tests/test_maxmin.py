@@ -1,0 +1,129 @@
+"""Max-min LP polish (core.maxmin): monotone, exact on the constraints it promises, deterministic."""
+
+import numpy as np
+import pytest
+
+from core.errors import CancelledError
+from core.maxmin import polish_min_sj
+from core.optimize import OptimizeOptions, optimize_mesh
+from core.quality import edge_ratio, scaled_jacobian
+from test_optimize import central_octree_dual, perturbed_grid, pillowed_sphere, sphere_project
+
+
+def plane_normals(points, verts):
+    return np.tile([0.0, 0.0, 1.0], (len(verts), 1))
+
+
+def no_normals(points, verts):
+    raise AssertionError("no surface node, no normal needed")
+
+
+def valid_perturbed_grid():
+    pts, hexes, boundary = perturbed_grid(n=5, amplitude=0.2, seed=3)
+    assert scaled_jacobian(pts, hexes).min() > 0
+    return pts, hexes, boundary
+
+
+def test_raises_the_min_and_keeps_fixed_nodes_and_the_edge_ratio_cap():
+    pts, hexes, boundary = valid_perturbed_grid()
+    sj0, er0 = scaled_jacobian(pts, hexes), edge_ratio(pts, hexes)
+    before = pts.copy()
+    out, rep = polish_min_sj(pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals,
+                             edge_ratio_cap=2.0)
+    assert np.array_equal(pts, before), "input must not be modified"
+    sj1, er1 = scaled_jacobian(out, hexes), edge_ratio(out, hexes)
+    assert rep["min_sj_before"] == pytest.approx(sj0.min())
+    assert rep["min_sj_after"] == pytest.approx(sj1.min())
+    assert sj1.min() > sj0.min() + 0.05, (sj0.min(), sj1.min())
+    assert np.array_equal(out[boundary], pts[boundary])
+    assert np.all(er1 <= np.maximum(er0, 2.0) + 1e-12)
+    assert rep["accepted"] >= 1 and rep["stop_reason"] in {"converged", "iteration limit"}
+
+
+def test_runs_are_deterministic():
+    pts, hexes, boundary = valid_perturbed_grid()
+    a, ra = polish_min_sj(pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals)
+    b, rb = polish_min_sj(pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals)
+    assert np.array_equal(a, b)
+    assert ra["iterations"] == rb["iterations"] and ra["accepted"] == rb["accepted"]
+
+
+def test_units_do_not_matter():
+    # the LP works in displacement / edge length: the same steps are accepted at any scale
+    # (the LP optimum is degenerate, so the points agree to the LP's tolerance, not bit for bit)
+    pts, hexes, boundary = valid_perturbed_grid()
+    reports = []
+    for scale, offset in ((1.0, 0.0), (1e-3, 0.0), (1e3, 0.0), (1.0, 100.0)):
+        _, rep = polish_min_sj(pts * scale + offset, hexes, ~boundary, np.zeros(len(pts), bool), None,
+                               no_normals, max_iterations=15)
+        reports.append(rep)
+    assert len({r["accepted"] for r in reports}) == 1
+    after = np.array([r["min_sj_after"] for r in reports])
+    assert after.min() > reports[0]["min_sj_before"] + 0.3
+    assert after.max() - after.min() < 0.01
+
+
+def test_surface_nodes_slide_on_the_surface():
+    # top layer of a perturbed grid must stay on the plane z = 5 (projection = set z)
+    pts, hexes, boundary = valid_perturbed_grid()
+    top = np.isclose(pts[:, 2], 5.0)
+    pts = pts.copy()
+    rng = np.random.default_rng(0)
+    inner_top = top & (pts[:, 0] > 0.5) & (pts[:, 0] < 4.5) & (pts[:, 1] > 0.5) & (pts[:, 1] < 4.5)
+    pts[inner_top, :2] += rng.uniform(-0.25, 0.25, size=(int(inner_top.sum()), 2))
+    movable = ~boundary | inner_top
+
+    def project(x):
+        x = np.array(x, dtype=np.float64)
+        x[:, 2] = 5.0
+        return x
+
+    out, rep = polish_min_sj(pts, hexes, movable, top, project, plane_normals)
+    assert np.all(out[top, 2] == 5.0)
+    assert not np.array_equal(out[inner_top], pts[inner_top]), "surface nodes should help"
+    assert rep["min_sj_after"] > rep["min_sj_before"]
+
+
+def test_pillowed_sphere_surface_nodes_stay_on_the_sphere():
+    pts, hexes, surface, _ = pillowed_sphere(n=8)
+    project = sphere_project(1.0)
+    opt, _ = optimize_mesh(pts, hexes, surface, project, OptimizeOptions(polish=False, max_sweeps=6))
+    assert scaled_jacobian(opt, hexes).min() > 0
+
+    def normals(points, verts):
+        p = points[verts]
+        return p / np.linalg.norm(p, axis=1, keepdims=True)
+
+    out, rep = polish_min_sj(opt, hexes, np.ones(len(pts), bool), surface, project, normals)
+    assert np.allclose(np.linalg.norm(out[surface], axis=1), 1.0, atol=1e-12)
+    assert rep["min_sj_after"] >= rep["min_sj_before"]
+    assert scaled_jacobian(out, hexes).min() == pytest.approx(rep["min_sj_after"])
+
+
+def test_inverted_mesh_is_left_alone():
+    pts, hexes, boundary = perturbed_grid(n=5, amplitude=0.45, seed=1)
+    assert scaled_jacobian(pts, hexes).min() <= 0
+    out, rep = polish_min_sj(pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals)
+    assert np.array_equal(out, pts) and rep["stop_reason"] == "inverted hexes" and rep["iterations"] == 0
+
+
+def test_cancel_raises_and_deadline_stops():
+    pts, hexes, boundary = valid_perturbed_grid()
+    with pytest.raises(CancelledError):
+        polish_min_sj(pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals, cancel=lambda: True)
+    out, rep = polish_min_sj(pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals,
+                             deadline=lambda: True)
+    assert rep["stop_reason"] == "time budget" and np.array_equal(out, pts)
+
+
+def test_optimiser_polish_lifts_the_octree_dual_above_the_sweeps_alone():
+    pts, hexes, fixed = central_octree_dual()
+    opts = dict(target_sj=0.99, max_sweeps=4, time_budget=1e6)
+    a, ra = optimize_mesh(pts, hexes, fixed=fixed, options=OptimizeOptions(polish=False, **opts))
+    b, rb = optimize_mesh(pts, hexes, fixed=fixed, options=OptimizeOptions(polish=True, **opts))
+    assert ra["polish"] is None
+    assert rb["polish"]["min_sj_before"] == pytest.approx(ra["min_sj_after"])
+    assert rb["min_sj_after"] > ra["min_sj_after"] + 0.005
+    assert rb["min_sj_after"] == pytest.approx(scaled_jacobian(b, hexes).min())
+    assert np.array_equal(b[fixed], pts[fixed])
+    assert edge_ratio(b, hexes).max() <= max(edge_ratio(a, hexes).max(), 6.0) + 1e-12
