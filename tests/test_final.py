@@ -58,8 +58,9 @@ def bone():
 def test_bone_final_mesh_is_valid_and_fitted(bone):
     surface, result = bone
     ref = reference("bone")
-    # the authors reach 0.61; we measure 0.589 here (see the benchmark table)
-    assert_valid_final(result, surface, 0.55)
+    # the issue's bounds: min SJ at least the authors' (0.61; we measure 0.620 with the max-min
+    # polish, 0.600 without) and 99th-percentile edge ratio at most 4 (we measure 3.999)
+    assert_valid_final(result, surface, float(ref["ref_min_sj"]), p99_edge_ratio=4.0)
     # far fewer slivers than the authors' published mesh (max edge ratio 21.2)
     assert result.report["max_edge_ratio"] < float(ref["ref_max_edge_ratio"])
     h = hausdorff(result.points, result.hexes, surface.vertices, surface.triangles)
