@@ -36,6 +36,8 @@ from . import quality as _q
 from .errors import CancelledError
 
 GROW, SHRINK = 1.5, 0.5
+#: The LP's edge-ratio rows use the limits times this (their linearisation error stays inside).
+LP_EDGE_MARGIN = 0.98
 #: Seconds per LP solve; a solve that hits it counts as a failed step (the radius shrinks).
 LP_TIME_LIMIT = 10.0
 
@@ -70,8 +72,43 @@ def _mean_edge(points, hexes):
     return np.sqrt((e * e).sum(axis=2)).mean(axis=1)
 
 
+def _edge_ratio_rows(P, HA, er_old, lower, soft, loc, basis, h, n_var, offset, near=0.8):
+    """Linearised ``l_i <= soft * l_j`` rows keeping hexes with ratios in ``(lower, soft]`` there.
+
+    For every hex of ``HA`` with ``max(lower, near * soft) < edge ratio <= soft`` and every edge pair
+    ``(i, j)`` with ``l_i > near * soft * l_j``: ``(grad l_i - soft grad l_j) . dx / l_j <=
+    soft - l_i / l_j`` in the LP's variables (see :func:`polish_min_sj`). Returns COO
+    ``(rows, cols, values, rhs)``.
+    """
+    empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+    sel = np.flatnonzero((er_old > max(lower, near * soft)) & (er_old <= soft))
+    if len(sel) == 0:
+        return empty
+    C = P[HA[sel]]
+    ev = C[:, _q.HEX_EDGES[:, 1]] - C[:, _q.HEX_EDGES[:, 0]]  # (s, 12, 3)
+    ln = np.sqrt((ev * ev).sum(axis=2))
+    u = ev / np.maximum(ln, 1e-300)[..., None]
+    hs, i, j = np.nonzero(ln[:, :, None] > near * soft * ln[:, None, :])
+    if len(hs) == 0:
+        return empty
+    lj = ln[hs, j]
+    rhs = soft - ln[hs, i] / lj
+    # node vectors: edge i (a_i -> b_i) gives -u_i at a_i, +u_i at b_i; edge j gives the opposite times soft
+    ends = np.stack([_q.HEX_EDGES[i, 0], _q.HEX_EDGES[i, 1], _q.HEX_EDGES[j, 0], _q.HEX_EDGES[j, 1]], axis=1)
+    vecs = np.stack([-u[hs, i], u[hs, i], soft * u[hs, j], -soft * u[hs, j]], axis=1) / lj[:, None, None]
+    node = loc[HA[sel][hs[:, None], ends]]  # (r, 4) local node index or -1
+    r_idx, k_idx = np.nonzero(node >= 0)
+    li = node[r_idx, k_idx]
+    coef = np.einsum("rc,rcd->rd", vecs[r_idx, k_idx], basis[li]) * h[li, None]
+    use = np.arange(3)[None, :] < n_var[li, None]
+    rows = np.broadcast_to(r_idx[:, None], use.shape)[use]
+    cols = (offset[li][:, None] + np.arange(3)[None, :])[use]
+    return rows, cols, coef[use], rhs
+
+
 def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_ratio_cap=6.0,
-                  edge_ratio_soft=4.0, soft_fraction=0.005, delta=0.03, delta_c=0.15, radius=0.05, max_radius=0.3, min_radius=1e-4,
+                  edge_ratio_soft=4.0, soft_fraction=0.008, delta=0.03, delta_c=0.15, radius=0.05,
+                  max_radius=0.3, min_radius=1e-4,
                   max_iterations=200, deadline=None, cancel=None):
     """Raise the min SJ of ``hexes`` by sequential LPs; returns ``(points, report)``.
 
@@ -82,7 +119,8 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
     :class:`~core.errors.CancelledError`. Stops when the trust radius falls below
     ``min_radius`` (a first-order max-min point), after ``max_iterations``, at the deadline,
     or when some hex is inverted (the polish needs a valid mesh). The report has
-    ``min_sj_before``/``after``, ``iterations``, ``accepted``, ``seconds`` and ``stop_reason``.
+    ``min_sj_before``/``after``, ``iterations``, ``accepted``, ``rejected_min`` (the exact min
+    did not rise), ``rejected_edge_ratio``, ``lp_failures``, ``seconds`` and ``stop_reason``.
 
     Edge ratios: no hex may exceed ``max(its ratio, edge_ratio_cap)``, and the number of hexes
     above ``edge_ratio_soft`` may not grow beyond ``max(its initial value, soft_fraction *
@@ -93,7 +131,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
     H = np.asarray(hexes, dtype=np.int64)
     movable = np.asarray(movable, dtype=bool)
     surface = np.asarray(surface, dtype=bool)
-    report = {"iterations": 0, "accepted": 0}
+    report = {"iterations": 0, "accepted": 0, "rejected_min": 0, "rejected_edge_ratio": 0, "lp_failures": 0}
     if len(H) == 0:
         report.update(min_sj_before=1.0, min_sj_after=1.0, seconds=0.0, stop_reason="empty mesh")
         return P, report
@@ -153,12 +191,18 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         rows = np.broadcast_to(r_idx[:, None], use.shape)[use]
         cols = (offset[li][:, None] + np.arange(3)[None, :])[use]
         n_rows = len(rows_hex)
+        # edge-ratio rows (slightly tighter than the acceptance test: the rows are linearised)
+        e_parts = [_edge_ratio_rows(P, HA, er[affected], lo, hi * LP_EDGE_MARGIN, loc, basis, h, n_var, offset)
+                   for lo, hi in ((0.0, edge_ratio_soft), (edge_ratio_soft, edge_ratio_cap))]
+        e_rows = np.concatenate([e_parts[0][0], e_parts[1][0] + len(e_parts[0][3])])
+        e_cols, e_vals, e_rhs = (np.concatenate([e_parts[0][k], e_parts[1][k]]) for k in (1, 2, 3))
         A = csr_matrix(
-            (np.concatenate([-coef[use], np.ones(n_rows)]),
-             (np.concatenate([rows, np.arange(n_rows)]), np.concatenate([cols, np.full(n_rows, n_cols - 1)]))),
-            shape=(n_rows, n_cols),
+            (np.concatenate([-coef[use], np.ones(n_rows), e_vals]),
+             (np.concatenate([rows, np.arange(n_rows), n_rows + e_rows]),
+              np.concatenate([cols, np.full(n_rows, n_cols - 1), e_cols]))),
+            shape=(n_rows + len(e_rhs), n_cols),
         )
-        b = frame_sj[rows_hex, rows_frame]
+        b = np.concatenate([frame_sj[rows_hex, rows_frame], e_rhs])
         bounds = np.full((n_cols, 2), [-radius, radius])
         bounds[-1] = (-1.0, 1.0)
         c = np.zeros(n_cols)
@@ -167,6 +211,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs-ipm",
                       options={"time_limit": LP_TIME_LIMIT})
         if res.status != 0 or res.x is None:
+            report["lp_failures"] += 1
             radius *= SHRINK
             continue
         y = res.x[:-1]
@@ -180,11 +225,15 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
             trial[nodes[on_s]] = np.asarray(project(trial[nodes[on_s]]), dtype=np.float64)
         sj_new = _q.scaled_jacobian(trial, HA)
         er_new = _q.edge_ratio(trial, HA)
-        ok_er = np.all(er_new <= np.maximum(er[affected], edge_ratio_cap))
+        over_cap = er_new > np.maximum(er[affected], edge_ratio_cap)
         n_soft_new = n_soft + int(np.count_nonzero(er_new > edge_ratio_soft)) \
             - int(np.count_nonzero(er[affected] > edge_ratio_soft))
-        ok_er = ok_er and n_soft_new <= soft_limit
-        if sj_new.min() > sj[affected].min() and ok_er:
+        over_soft = n_soft_new > soft_limit
+        if over_cap.any() or over_soft:
+            report["rejected_edge_ratio"] += 1
+            radius *= SHRINK
+            continue
+        if sj_new.min() > sj[affected].min():
             n_soft = n_soft_new
             P = trial
             sj[affected] = sj_new
@@ -192,6 +241,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
             report["accepted"] += 1
             radius = min(radius * GROW, max_radius)
         else:
+            report["rejected_min"] += 1
             radius *= SHRINK
     report.update(min_sj_after=float(sj.min()), seconds=round(time.perf_counter() - t0, 4), stop_reason=stop)
     return P, report
