@@ -127,3 +127,15 @@ def test_optimiser_polish_lifts_the_octree_dual_above_the_sweeps_alone():
     assert rb["min_sj_after"] == pytest.approx(scaled_jacobian(b, hexes).min())
     assert np.array_equal(b[fixed], pts[fixed])
     assert edge_ratio(b, hexes).max() <= max(edge_ratio(a, hexes).max(), 6.0) + 1e-12
+
+
+def test_the_count_above_the_soft_edge_ratio_does_not_grow():
+    pts, hexes, boundary = valid_perturbed_grid()
+    er0 = edge_ratio(pts, hexes)
+    soft = float(np.median(er0))
+    out, rep = polish_min_sj(pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals,
+                             edge_ratio_soft=soft, soft_fraction=0.0)
+    er1 = edge_ratio(out, hexes)
+    assert np.count_nonzero(er1 > soft) <= np.count_nonzero(er0 > soft)
+    assert rep["min_sj_after"] > rep["min_sj_before"] + 0.02
+    assert rep["accepted"] >= 1
