@@ -72,11 +72,27 @@ def _mean_edge(points, hexes):
     return np.sqrt((e * e).sum(axis=2)).mean(axis=1)
 
 
+def _lp_entries(node_local, vecs, basis, h, n_var, offset):
+    """COO ``(rows, cols, values)`` of the LP rows ``sum_k vecs[r, k] . dx(node_local[r, k])``.
+
+    ``node_local`` (r, k) local node index or -1 (not a variable); ``vecs`` (r, k, 3) the
+    coefficient vectors in model units; node j's displacement is ``h[j] * basis[j] @ y_j``
+    with ``n_var[j]`` dimensionless variables starting at column ``offset[j]``.
+    """
+    r_idx, k_idx = np.nonzero(node_local >= 0)
+    li = node_local[r_idx, k_idx]
+    coef = np.einsum("rc,rcd->rd", vecs[r_idx, k_idx], basis[li]) * h[li, None]
+    use = np.arange(3)[None, :] < n_var[li, None]
+    rows = np.broadcast_to(r_idx[:, None], use.shape)[use]
+    cols = (offset[li][:, None] + np.arange(3)[None, :])[use]
+    return rows, cols, coef[use]
+
+
 def _edge_ratio_rows(P, HA, er_old, lower, soft, loc, basis, h, n_var, offset, near=0.8):
     """Linearised ``l_i <= soft * l_j`` rows keeping hexes with ratios in ``(lower, soft]`` there.
 
-    For every hex of ``HA`` with ``max(lower, near * soft) < edge ratio <= soft`` and every edge pair
-    ``(i, j)`` with ``l_i > near * soft * l_j``: ``(grad l_i - soft grad l_j) . dx / l_j <=
+    For every hex of ``HA`` with ``max(lower, near * soft) < edge ratio <= soft`` and every edge
+    pair ``(i, j)`` with ``l_i > near * soft * l_j``: ``(grad l_i - soft grad l_j) . dx / l_j <=
     soft - l_i / l_j`` in the LP's variables (see :func:`polish_min_sj`). Returns COO
     ``(rows, cols, values, rhs)``.
     """
@@ -93,17 +109,11 @@ def _edge_ratio_rows(P, HA, er_old, lower, soft, loc, basis, h, n_var, offset, n
         return empty
     lj = ln[hs, j]
     rhs = soft - ln[hs, i] / lj
-    # node vectors: edge i (a_i -> b_i) gives -u_i at a_i, +u_i at b_i; edge j gives the opposite times soft
+    # node vectors: edge i (a_i -> b_i) gives -u_i at a_i, +u_i at b_i; edge j the opposite, times soft
     ends = np.stack([_q.HEX_EDGES[i, 0], _q.HEX_EDGES[i, 1], _q.HEX_EDGES[j, 0], _q.HEX_EDGES[j, 1]], axis=1)
     vecs = np.stack([-u[hs, i], u[hs, i], soft * u[hs, j], -soft * u[hs, j]], axis=1) / lj[:, None, None]
-    node = loc[HA[sel][hs[:, None], ends]]  # (r, 4) local node index or -1
-    r_idx, k_idx = np.nonzero(node >= 0)
-    li = node[r_idx, k_idx]
-    coef = np.einsum("rc,rcd->rd", vecs[r_idx, k_idx], basis[li]) * h[li, None]
-    use = np.arange(3)[None, :] < n_var[li, None]
-    rows = np.broadcast_to(r_idx[:, None], use.shape)[use]
-    cols = (offset[li][:, None] + np.arange(3)[None, :])[use]
-    return rows, cols, coef[use], rhs
+    rows, cols, vals = _lp_entries(loc[HA[sel][hs[:, None], ends]], vecs, basis, h, n_var, offset)
+    return rows, cols, vals, rhs
 
 
 def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_ratio_cap=6.0,
@@ -115,11 +125,11 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
     ``points`` (V, 3) input units (not modified); ``movable`` (V,) bool nodes that may move;
     ``surface`` (V,) bool nodes kept on the surface by ``project((k,3)) -> (k,3)`` closest
     points; ``normals(points, verts) -> (k,3)`` unit surface normals at the surface nodes
-    ``verts`` of the mesh at ``points`` (their tangent planes). ``deadline() -> bool`` true once time is up; ``cancel() -> bool`` raises
-    :class:`~core.errors.CancelledError`. Stops when the trust radius falls below
-    ``min_radius`` (a first-order max-min point), after ``max_iterations``, at the deadline,
-    or when some hex is inverted (the polish needs a valid mesh). The report has
-    ``min_sj_before``/``after``, ``iterations``, ``accepted``, ``rejected_min`` (the exact min
+    ``verts`` of the mesh at ``points`` (their tangent planes). ``deadline() -> bool`` is true
+    once time is up; ``cancel() -> bool`` true raises :class:`~core.errors.CancelledError`.
+    Stops when the trust radius falls below ``min_radius`` (a first-order max-min point), after
+    ``max_iterations``, at the deadline, or when some hex is inverted (the polish needs a valid
+    mesh). The report has ``min_sj_before``/``after``, ``iterations``, ``accepted``, ``rejected_min`` (the exact min
     did not rise), ``rejected_edge_ratio``, ``lp_failures``, ``seconds`` and ``stop_reason``.
 
     Edge ratios: no hex may exceed ``max(its ratio, edge_ratio_cap)``, and the number of hexes
@@ -182,22 +192,17 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         n_var = np.where(on_s, 2, 3)
         offset = np.concatenate([[0], np.cumsum(n_var)])
         n_cols = int(offset[-1]) + 1  # + t
-        slot_node = loc[HA[rows_hex]]  # (r, 8)
-        r_idx, k_idx = np.nonzero(slot_node >= 0)
-        li = slot_node[r_idx, k_idx]
-        # coefficient of variable d of node li: grad . basis[:, d] * h (dimensionless variables)
-        coef = np.einsum("rc,rcd->rd", grads[r_idx, k_idx], basis[li]) * h[li, None]
-        use = np.arange(3)[None, :] < n_var[li, None]
-        rows = np.broadcast_to(r_idx[:, None], use.shape)[use]
-        cols = (offset[li][:, None] + np.arange(3)[None, :])[use]
+        # SJ rows: -grad SJ_f . dx + t <= SJ_f
+        rows, cols, vals = _lp_entries(loc[HA[rows_hex]], grads, basis, h, n_var, offset)
         n_rows = len(rows_hex)
         # edge-ratio rows (slightly tighter than the acceptance test: the rows are linearised)
-        e_parts = [_edge_ratio_rows(P, HA, er[affected], lo, hi * LP_EDGE_MARGIN, loc, basis, h, n_var, offset)
+        e_parts = [_edge_ratio_rows(P, HA, er[affected], lo, hi * LP_EDGE_MARGIN, loc, basis, h,
+                                    n_var, offset)
                    for lo, hi in ((0.0, edge_ratio_soft), (edge_ratio_soft, edge_ratio_cap))]
         e_rows = np.concatenate([e_parts[0][0], e_parts[1][0] + len(e_parts[0][3])])
         e_cols, e_vals, e_rhs = (np.concatenate([e_parts[0][k], e_parts[1][k]]) for k in (1, 2, 3))
         A = csr_matrix(
-            (np.concatenate([-coef[use], np.ones(n_rows), e_vals]),
+            (np.concatenate([-vals, np.ones(n_rows), e_vals]),
              (np.concatenate([rows, np.arange(n_rows), n_rows + e_rows]),
               np.concatenate([cols, np.full(n_rows, n_cols - 1), e_cols]))),
             shape=(n_rows + len(e_rhs), n_cols),
