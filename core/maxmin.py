@@ -127,10 +127,12 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
     points; ``normals(points, verts) -> (k,3)`` unit surface normals at the surface nodes
     ``verts`` of the mesh at ``points`` (their tangent planes). ``deadline() -> bool`` is true
     once time is up; ``cancel() -> bool`` true raises :class:`~core.errors.CancelledError`.
+
     Stops when the trust radius falls below ``min_radius`` (a first-order max-min point), after
     ``max_iterations``, at the deadline, or when some hex is inverted (the polish needs a valid
-    mesh). The report has ``min_sj_before``/``after``, ``iterations``, ``accepted``, ``rejected_min`` (the exact min
-    did not rise), ``rejected_edge_ratio``, ``lp_failures``, ``seconds`` and ``stop_reason``.
+    mesh). The report has ``min_sj_before``/``after``, ``iterations``, ``accepted``,
+    ``rejected_min`` (the exact min did not rise), ``rejected_edge_ratio``, ``lp_failures``,
+    ``seconds`` and ``stop_reason``.
 
     Edge ratios: no hex may exceed ``max(its ratio, edge_ratio_cap)``, and the number of hexes
     above ``edge_ratio_soft`` may not grow beyond ``max(its initial value, soft_fraction *
