@@ -1163,6 +1163,8 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
 
     st0 = state()
     min0, below0 = st0[0], st0[2]
+    # progress: the sweeps fill [0, sweep_share], the polish the rest
+    sweep_share = (1.0 - o.polish_share) if o.polish else 1.0
     report = {
         "target_sj": float(target),
         "min_sj_before": min0,
@@ -1222,7 +1224,8 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
             frac = max(sweeps / max(o.max_sweeps, 1), opt.elapsed() / max(opt.budget, 1e-9))
             if target > min0:
                 frac = max(frac, (mn - min0) / (target - min0))
-            progress(min(1.0, float(frac)), f"sweep {sweeps} ({phase}, {kind}): min SJ {mn:.4f} "
+            progress(sweep_share * min(1.0, float(frac)),
+                     f"sweep {sweeps} ({phase}, {kind}): min SJ {mn:.4f} "
                                             f"(untangled {st[1]:.4f}, {st[3]} tangled), "
                                             f"{below} below {target:g}")
         if opt.timed_out:
@@ -1263,7 +1266,7 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
     polish_report = None
     if o.polish and stop != STOP_TARGET and len(hx) and sj_final.min() > o.untangle_sj:
         if progress is not None:
-            progress(0.95, f"max-min polish from min SJ {float(sj_final.min()):.4f}")
+            progress(sweep_share, f"max-min polish from min SJ {float(sj_final.min()):.4f}")
         final_P, polish_report = polish_min_sj(
             final_P, hx, opt.movable, surface, project,
             lambda pts, verts: opt.normals(verts, pts),

@@ -139,3 +139,15 @@ def test_the_count_above_the_soft_edge_ratio_does_not_grow():
     assert np.count_nonzero(er1 > soft) <= np.count_nonzero(er0 > soft)
     assert rep["min_sj_after"] > rep["min_sj_before"] + 0.02
     assert rep["accepted"] >= 1
+
+
+def test_progress_never_goes_back_and_the_polish_comes_last():
+    pts, hexes, fixed = central_octree_dual()
+    seen = []
+    optimize_mesh(pts, hexes, fixed=fixed, options=OptimizeOptions(target_sj=0.99, max_sweeps=3),
+                  progress=lambda f, m: seen.append((f, m)))
+    fractions = [f for f, _ in seen]
+    assert all(0.0 <= f <= 1.0 for f in fractions)
+    assert all(b >= a for a, b in zip(fractions, fractions[1:])), fractions
+    polish = [i for i, (_, m) in enumerate(seen) if m.startswith("max-min polish")]
+    assert polish and all("sweep" in m for _, m in seen[:polish[0]]) and fractions[-1] == 1.0
