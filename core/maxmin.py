@@ -34,27 +34,13 @@ from scipy.sparse import csr_matrix
 
 from . import quality as _q
 from .errors import CancelledError
+from .topology import csr_pairs, gather_rows
 
 GROW, SHRINK = 1.5, 0.5
 #: The LP's edge-ratio rows use the limits times this (their linearisation error stays inside).
 LP_EDGE_MARGIN = 0.98
 #: Seconds per LP solve; a solve that hits it counts as a failed step (the radius shrinks).
 LP_TIME_LIMIT = 10.0
-
-
-def _vertex_hex_csr(hexes, n):
-    flat = hexes.ravel()
-    order = np.argsort(flat, kind="stable")
-    ptr = np.searchsorted(flat[order], np.arange(n + 1))
-    return ptr, order // 8
-
-
-def _hexes_of(ptr, hex_of, verts):
-    starts, ends = ptr[verts], ptr[verts + 1]
-    counts = ends - starts
-    first = np.cumsum(counts) - counts
-    pos = np.repeat(starts - first, counts) + np.arange(int(counts.sum()))
-    return np.unique(hex_of[pos])
 
 
 def _tangent_bases(normals):
@@ -152,7 +138,8 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
     report["min_sj_before"] = float(sj.min())
     n_soft = int(np.count_nonzero(er > edge_ratio_soft))
     soft_limit = max(n_soft, int(soft_fraction * len(H)))
-    ptr, hex_of = _vertex_hex_csr(H, len(P))
+    # vertex -> hexes (hexes have 8 distinct nodes, so no pair repeats)
+    ptr, hex_of = csr_pairs(H.ravel(), np.repeat(np.arange(len(H)), 8), len(P))
     stop = "iteration limit"
     if sj.min() <= 0:
         stop = "inverted hexes"
@@ -174,7 +161,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         if len(nodes) == 0:
             stop = "no movable node"
             break
-        affected = _hexes_of(ptr, hex_of, nodes)
+        affected = np.unique(gather_rows(ptr, hex_of, nodes)[1])
         HA = H[affected]
         frame_sj = _q.frame_scaled_jacobians(P, HA)  # (a, 9)
         rows_hex, rows_frame = np.nonzero(frame_sj < m + delta_c)

@@ -113,6 +113,7 @@ from . import quality as _q
 from .coloring import conflict_graph, independent_sets
 from .errors import CancelledError
 from .maxmin import polish_min_sj
+from .topology import csr_pairs as _csr, gather_rows as _gather
 
 __all__ = [
     "OptimizeOptions",
@@ -241,27 +242,6 @@ class OptimizeOptions:
 # --------------------------------------------------------------------------------------------
 # CSR helpers and topology
 # --------------------------------------------------------------------------------------------
-
-def _csr(src, dst, n):
-    """CSR ``(indptr, indices)`` of the pairs (src, dst): rows sorted, each row sorted by dst."""
-    src = np.asarray(src, dtype=np.int64)
-    dst = np.asarray(dst, dtype=np.int64)
-    order = np.lexsort((dst, src))
-    ptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(src, minlength=n), out=ptr[1:])
-    return ptr, dst[order]
-
-
-def _gather(ptr, idx, rows):
-    """Concatenated CSR rows: ``(owner (k,) positions into rows, values (k,), counts)``."""
-    starts = ptr[rows]
-    counts = ptr[rows + 1] - starts
-    total = int(counts.sum())
-    owner = np.repeat(np.arange(len(rows), dtype=np.int64), counts)
-    first = np.cumsum(counts) - counts
-    pos = np.repeat(starts - first, counts) + np.arange(total, dtype=np.int64)
-    return owner, idx[pos], counts
-
 
 class _Topology:
     """Static adjacency: vertex->hex, vertex->vertex (hex edges), surface neighbours, layers."""

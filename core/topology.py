@@ -169,3 +169,26 @@ def hex_components(hexes: np.ndarray) -> np.ndarray:
     inc = coo_matrix((np.ones(ft.owner.size), (ft.owner, ft.group)), shape=(n, ft.group_count.size)).tocsr()
     _, labels = connected_components(inc @ inc.T, directed=False)
     return labels
+
+
+# CSR adjacency helpers (vertex -> hexes, vertex -> vertices), shared by the optimisers
+
+def csr_pairs(src, dst, n):
+    """CSR ``(indptr, indices)`` of the pairs (src, dst): rows sorted, each row sorted by dst."""
+    src = np.asarray(src, dtype=np.int64)
+    dst = np.asarray(dst, dtype=np.int64)
+    order = np.lexsort((dst, src))
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=n), out=ptr[1:])
+    return ptr, dst[order]
+
+
+def gather_rows(ptr, idx, rows):
+    """Concatenated CSR rows: ``(owner (k,) positions into rows, values (k,), counts)``."""
+    starts = ptr[rows]
+    counts = ptr[rows + 1] - starts
+    total = int(counts.sum())
+    owner = np.repeat(np.arange(len(rows), dtype=np.int64), counts)
+    first = np.cumsum(counts) - counts
+    pos = np.repeat(starts - first, counts) + np.arange(total, dtype=np.int64)
+    return owner, idx[pos], counts
