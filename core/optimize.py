@@ -216,8 +216,8 @@ class OptimizeOptions:
     global_iterations: int = 10
     smooth_every: int = 3
     polish: bool = True
-    polish_share: float = 0.2
-    polish_edge_ratio: float = 6.0
+    polish_share: float = 0.5
+    polish_edge_ratio: float = 8.0
 
     def validated(self) -> "OptimizeOptions":
         if not (-1.0 < self.target_sj <= 1.0):
