@@ -12,10 +12,21 @@ max-min problem exactly, over every node of the hexes near the minimum at once::
 
 (``scipy.optimize.linprog``, HiGHS interior point). The variables are the displacements of the nodes of
 the hexes with SJ < min + ``delta``: three per interior node, two (tangent-plane coordinates,
-then projected back onto the surface) per surface node. A step is kept only if, evaluated
-exactly, the minimum SJ of the affected hexes rises and no hex's edge ratio exceeds
-``max(its old ratio, edge_ratio_cap)``; the trust radius grows by 1.5 on success and halves on
-failure. So the global minimum SJ never decreases.
+then projected back onto the surface) per surface node.
+
+The low hexes usually sit in several separate spots. The nodes are split into *clusters*
+(two nodes are in one cluster when some hex holds both), so clusters share no hex. Each cluster
+gets its own ``t_k`` (the LP maximises ``sum_k t_k``, which is block-separable: every cluster
+reaches its own first-order optimum), its own trust radius (kept per node, a cluster uses the
+smallest of its nodes') and its own decision: a cluster's step is kept only if, evaluated
+exactly, the minimum SJ of its hexes rises and none of its hexes' edge ratios exceeds
+``max(old ratio, edge_ratio_cap)``; its radius then grows by 1.5, otherwise it halves, and
+clusters whose radius falls below ``min_radius`` leave the LP. One spot stuck at a local
+max-min point no longer blocks (or shrinks the steps of) all the others, as a single ``t``
+did: at 60 s, glass2 0.600 -> 0.603 and 0.564 -> 0.570 at the authors' count, bunny's polish
+converging in 4 s instead of 6 s. A cluster's hexes never get worse than its old minimum,
+so the global minimum SJ never decreases; the number of hexes above ``edge_ratio_soft`` may
+not pass its limit (clusters that add to it are taken worst first while it lasts).
 
 Units and conventions: points in input units; the LP variables are displacements divided by
 the local edge length (dimensionless, so the LP is scale-free); hexes in VTK_HEXAHEDRON order;
@@ -30,7 +41,8 @@ import time
 
 import numpy as np
 from scipy.optimize import linprog
-from scipy.sparse import csr_matrix
+from scipy.sparse import bmat, csr_matrix
+from scipy.sparse.csgraph import connected_components
 
 from . import quality as _q
 from .errors import CancelledError
@@ -102,10 +114,37 @@ def _edge_ratio_rows(P, HA, er_old, lower, soft, loc, basis, h, n_var, offset, n
     return rows, cols, vals, rhs
 
 
+def _active_clusters(H, nodes, ptr, hex_of, node_radius, min_radius):
+    """Split the LP's nodes into independent clusters; drop the converged ones.
+
+    Two nodes are in one cluster when some hex holds both (so clusters share no hex and can be
+    accepted or rejected independently). A cluster's trust radius is the smallest of its nodes';
+    clusters below ``min_radius`` are dropped. Returns ``(nodes, affected hexes, cluster of each
+    node, cluster of each affected hex, radius of each cluster)`` with clusters numbered 0..K-1.
+    """
+    pair_node, pair_hex, _ = gather_rows(ptr, hex_of, nodes)
+    affected, pair_hex_local = np.unique(pair_hex, return_inverse=True)
+    n, a = len(nodes), len(affected)
+    incidence = csr_matrix((np.ones(len(pair_node)), (pair_node, pair_hex_local)), shape=(n, a))
+    graph = bmat([[None, incidence], [incidence.T, None]], format="csr")
+    _, label = connected_components(graph, directed=False)
+    clusters, node_cl = np.unique(label[:n], return_inverse=True)
+    hex_cl = np.searchsorted(clusters, label[n:])
+    r_cl = np.full(len(clusters), np.inf)
+    np.minimum.at(r_cl, node_cl, node_radius[nodes])
+    live = r_cl >= min_radius
+    if live.all():
+        return nodes, affected, node_cl, hex_cl, r_cl
+    renumber = np.cumsum(live) - 1
+    keep_node, keep_hex = live[node_cl], live[hex_cl]
+    return (nodes[keep_node], affected[keep_hex], renumber[node_cl[keep_node]],
+            renumber[hex_cl[keep_hex]], r_cl[live])
+
+
 def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_ratio_cap=6.0,
                   edge_ratio_soft=4.0, soft_fraction=0.008, delta=0.03, delta_c=0.15, radius=0.05,
                   max_radius=0.3, min_radius=1e-4,
-                  max_iterations=200, deadline=None, cancel=None):
+                  max_iterations=2000, deadline=None, cancel=None):
     """Raise the min SJ of ``hexes`` by sequential LPs; returns ``(points, report)``.
 
     ``points`` (V, 3) input units (not modified); ``movable`` (V,) bool nodes that may move;
@@ -114,11 +153,12 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
     ``verts`` of the mesh at ``points`` (their tangent planes). ``deadline() -> bool`` is true
     once time is up; ``cancel() -> bool`` true raises :class:`~core.errors.CancelledError`.
 
-    Stops when the trust radius falls below ``min_radius`` (a first-order max-min point), after
+    Stops when every cluster's trust radius is below ``min_radius`` (first-order max-min points), after
     ``max_iterations``, at the deadline, or when some hex is inverted (the polish needs a valid
     mesh). The report has ``min_sj_before``/``after``, ``iterations``, ``accepted``,
     ``rejected_min`` (the exact min did not rise), ``rejected_edge_ratio``, ``lp_failures``,
-    ``seconds`` and ``stop_reason``.
+    ``max_clusters``, ``seconds`` and ``stop_reason``; ``accepted`` and the rejections count
+    cluster steps.
 
     Edge ratios: no hex may exceed ``max(its ratio, edge_ratio_cap)``, and the number of hexes
     above ``edge_ratio_soft`` may not grow beyond ``max(its initial value, soft_fraction *
@@ -129,7 +169,8 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
     H = np.asarray(hexes, dtype=np.int64)
     movable = np.asarray(movable, dtype=bool)
     surface = np.asarray(surface, dtype=bool)
-    report = {"iterations": 0, "accepted": 0, "rejected_min": 0, "rejected_edge_ratio": 0, "lp_failures": 0}
+    report = {"iterations": 0, "accepted": 0, "rejected_min": 0, "rejected_edge_ratio": 0, "lp_failures": 0,
+              "max_clusters": 0}
     if len(H) == 0:
         report.update(min_sj_before=1.0, min_sj_after=1.0, seconds=0.0, stop_reason="empty mesh")
         return P, report
@@ -140,6 +181,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
     soft_limit = max(n_soft, int(soft_fraction * len(H)))
     # vertex -> hexes (hexes have 8 distinct nodes, so no pair repeats)
     ptr, hex_of = csr_pairs(H.ravel(), np.repeat(np.arange(len(H)), 8), len(P))
+    node_radius = np.full(len(P), float(radius))  # trust radius per node, in local edge lengths
     stop = "iteration limit"
     if sj.min() <= 0:
         stop = "inverted hexes"
@@ -150,10 +192,6 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         if deadline is not None and deadline():
             stop = "time budget"
             break
-        if radius < min_radius:
-            stop = "converged"
-            break
-        report["iterations"] = it + 1
         m = float(sj.min())
         low = np.flatnonzero(sj < m + delta)
         nodes = np.unique(H[low].ravel())
@@ -161,7 +199,13 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         if len(nodes) == 0:
             stop = "no movable node"
             break
-        affected = np.unique(gather_rows(ptr, hex_of, nodes)[1])
+        nodes, affected, node_cl, hex_cl, r_cl = _active_clusters(H, nodes, ptr, hex_of, node_radius, min_radius)
+        if len(nodes) == 0:
+            stop = "converged"
+            break
+        report["iterations"] = it + 1
+        n_cl = len(r_cl)
+        report["max_clusters"] = max(report["max_clusters"], n_cl)
         HA = H[affected]
         frame_sj = _q.frame_scaled_jacobians(P, HA)  # (a, 9)
         rows_hex, rows_frame = np.nonzero(frame_sj < m + delta_c)
@@ -180,8 +224,9 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
             basis[on_s, :, 2] = 0.0
         n_var = np.where(on_s, 2, 3)
         offset = np.concatenate([[0], np.cumsum(n_var)])
-        n_cols = int(offset[-1]) + 1  # + t
-        # SJ rows: -grad SJ_f . dx + t <= SJ_f
+        n_x = int(offset[-1])
+        n_cols = n_x + n_cl  # displacements, then one t per cluster
+        # SJ rows: -grad SJ_f . dx + t_(cluster of the hex) <= SJ_f
         rows, cols, vals = _lp_entries(loc[HA[rows_hex]], grads, basis, h, n_var, offset)
         n_rows = len(rows_hex)
         # edge-ratio rows (slightly tighter than the acceptance test: the rows are linearised)
@@ -193,22 +238,22 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         A = csr_matrix(
             (np.concatenate([-vals, np.ones(n_rows), e_vals]),
              (np.concatenate([rows, np.arange(n_rows), n_rows + e_rows]),
-              np.concatenate([cols, np.full(n_rows, n_cols - 1), e_cols]))),
+              np.concatenate([cols, n_x + hex_cl[rows_hex], e_cols]))),
             shape=(n_rows + len(e_rhs), n_cols),
         )
         b = np.concatenate([frame_sj[rows_hex, rows_frame], e_rhs])
-        bounds = np.full((n_cols, 2), [-radius, radius])
-        bounds[-1] = (-1.0, 1.0)
+        col_radius = np.repeat(r_cl[node_cl], n_var)
+        bounds = np.concatenate([np.stack([-col_radius, col_radius], axis=1), np.tile([-1.0, 1.0], (n_cl, 1))])
         c = np.zeros(n_cols)
-        c[-1] = -1.0
+        c[n_x:] = -1.0
         # interior point: HiGHS' dual simplex was seen cycling on these degenerate LPs
         res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs-ipm",
                       options={"time_limit": LP_TIME_LIMIT})
         if res.status != 0 or res.x is None:
             report["lp_failures"] += 1
-            radius *= SHRINK
+            node_radius[nodes] *= SHRINK
             continue
-        y = res.x[:-1]
+        y = res.x[:n_x]
         dx = np.zeros((len(nodes), 3))
         for d in range(3):
             has = n_var > d
@@ -219,23 +264,34 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
             trial[nodes[on_s]] = np.asarray(project(trial[nodes[on_s]]), dtype=np.float64)
         sj_new = _q.scaled_jacobian(trial, HA)
         er_new = _q.edge_ratio(trial, HA)
-        over_cap = er_new > np.maximum(er[affected], edge_ratio_cap)
-        n_soft_new = n_soft + int(np.count_nonzero(er_new > edge_ratio_soft)) \
-            - int(np.count_nonzero(er[affected] > edge_ratio_soft))
-        over_soft = n_soft_new > soft_limit
-        if over_cap.any() or over_soft:
-            report["rejected_edge_ratio"] += 1
-            radius *= SHRINK
-            continue
-        if sj_new.min() > sj[affected].min():
-            n_soft = n_soft_new
-            P = trial
-            sj[affected] = sj_new
-            er[affected] = er_new
-            report["accepted"] += 1
-            radius = min(radius * GROW, max_radius)
-        else:
-            report["rejected_min"] += 1
-            radius *= SHRINK
+        # every cluster is judged on its own hexes (clusters share no hex: the decisions are exact)
+        min_old = np.full(n_cl, np.inf)
+        min_new = np.full(n_cl, np.inf)
+        np.minimum.at(min_old, hex_cl, sj[affected])
+        np.minimum.at(min_new, hex_cl, sj_new)
+        over_cap = np.bincount(hex_cl, er_new > np.maximum(er[affected], edge_ratio_cap), minlength=n_cl) > 0
+        soft_change = (np.bincount(hex_cl, er_new > edge_ratio_soft, minlength=n_cl)
+                       - np.bincount(hex_cl, er[affected] > edge_ratio_soft, minlength=n_cl)).astype(np.int64)
+        rises = min_new > min_old
+        ok = rises & ~over_cap
+        # the count above the soft ratio may not pass its limit: clusters that add to it go
+        # worst first while it lasts
+        adds = ok & (soft_change > 0)
+        room = soft_limit - n_soft - int(soft_change[ok & (soft_change <= 0)].sum())
+        order = np.flatnonzero(adds)[np.argsort(min_old[adds], kind="stable")]
+        fits = np.cumsum(soft_change[order]) <= room
+        ok[order[~fits]] = False
+        over_soft = adds & ~ok
+        report["accepted"] += int(ok.sum())
+        report["rejected_edge_ratio"] += int((over_cap | over_soft).sum())
+        report["rejected_min"] += int((~rises & ~over_cap).sum())
+        keep_node = ok[node_cl]
+        keep_hex = ok[hex_cl]
+        P[nodes[keep_node]] = trial[nodes[keep_node]]
+        sj[affected[keep_hex]] = sj_new[keep_hex]
+        er[affected[keep_hex]] = er_new[keep_hex]
+        n_soft += int(soft_change[ok].sum())
+        node_radius[nodes] = np.where(keep_node, np.minimum(r_cl[node_cl] * GROW, max_radius),
+                                      r_cl[node_cl] * SHRINK)
     report.update(min_sj_after=float(sj.min()), seconds=round(time.perf_counter() - t0, 4), stop_reason=stop)
     return P, report

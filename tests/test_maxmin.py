@@ -7,7 +7,7 @@ from core.errors import CancelledError
 from core.maxmin import polish_min_sj
 from core.optimize import OptimizeOptions, optimize_mesh
 from core.quality import edge_ratio, scaled_jacobian
-from test_optimize import central_octree_dual, perturbed_grid, pillowed_sphere, sphere_project
+from test_optimize import central_octree_dual, grid, perturbed_grid, pillowed_sphere, sphere_project
 
 
 def plane_normals(points, verts):
@@ -126,7 +126,8 @@ def test_optimiser_polish_lifts_the_octree_dual_above_the_sweeps_alone():
     assert rb["min_sj_after"] > ra["min_sj_after"] + 0.005
     assert rb["min_sj_after"] == pytest.approx(scaled_jacobian(b, hexes).min())
     assert np.array_equal(b[fixed], pts[fixed])
-    assert edge_ratio(b, hexes).max() <= max(edge_ratio(a, hexes).max(), 6.0) + 1e-12
+    cap = OptimizeOptions().polish_edge_ratio
+    assert edge_ratio(b, hexes).max() <= max(edge_ratio(a, hexes).max(), cap) + 1e-12
 
 
 def test_the_count_above_the_soft_edge_ratio_does_not_grow():
@@ -151,3 +152,22 @@ def test_progress_never_goes_back_and_the_polish_comes_last():
     assert all(b >= a for a, b in zip(fractions, fractions[1:])), fractions
     polish = [i for i, (_, m) in enumerate(seen) if m.startswith("max-min polish")]
     assert polish and all("sweep" in m for _, m in seen[:polish[0]]) and fractions[-1] == 1.0
+
+
+def test_separate_bad_spots_are_independent_clusters_and_both_get_fixed():
+    # two dented nodes four cells apart share no hex: two clusters, each with its own LP
+    # variable block, trust radius and acceptance, so both spots end near the perfect cube
+    pts, hexes, boundary = grid(8)
+    pts = pts.copy()
+    spots = [np.flatnonzero(np.all(pts == c, axis=1))[0] for c in ((2.0, 2.0, 2.0), (6.0, 6.0, 6.0))]
+    pts[spots[0]] += (0.35, 0.3, -0.3)
+    pts[spots[1]] += (-0.3, 0.34, 0.3)
+    sj0 = scaled_jacobian(pts, hexes)
+    around = [np.flatnonzero(np.any(hexes == s, axis=1)) for s in spots]
+    assert abs(sj0[around[0]].min() - sj0[around[1]].min()) < 0.03  # both in the LP's band
+    out, rep = polish_min_sj(pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals)
+    sj1 = scaled_jacobian(out, hexes)
+    assert rep["max_clusters"] == 2
+    for a in around:
+        assert sj1[a].min() > 0.9, sj1[a].min()
+    assert sj1.min() > sj0.min()
