@@ -26,40 +26,44 @@ from scipy.sparse import csr_matrix
 from .quality import CORNER_FRAME_NODES, scaled_jacobian
 
 
-def _cross(u, v):
-    out = np.empty(np.broadcast_shapes(u.shape, v.shape))
-    out[..., 0] = u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1]
-    out[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]
-    out[..., 2] = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-    return out
+def _cross3(u, v):
+    """Cross product of vectors stored as 3 component arrays (structure of arrays)."""
+    return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
 
 
 def _frame_energy(p, hexes, delta):
-    """Energy (scalar) and node gradient contributions ((K,8 frames,4 nodes,3)) per hex."""
+    """Energy (scalar) and node gradient contributions ((K,8 frames,4 nodes,3)) per hex.
+
+    Works on one contiguous (K, 8) array per coordinate (structure of arrays): about 3x faster
+    than (K, 8, 3) arrays whose last axis is too short for numpy's inner loops.
+    """
     nodes = hexes[:, CORNER_FRAME_NODES]  # (K,8,4): origin, a end, b end, c end
-    x = p[nodes]
-    o = x[:, :, 0]
-    a = x[:, :, 1] - o
-    b = x[:, :, 2] - o
-    c = x[:, :, 3] - o
-    bxc = _cross(b, c)
-    cxa = _cross(c, a)
-    axb = _cross(a, b)
-    det = (a * bxc).sum(axis=2)
+    comp = [np.ascontiguousarray(p[:, k])[nodes] for k in range(3)]  # 3 x (K,8,4)
+    a = tuple(x[:, :, 1] - x[:, :, 0] for x in comp)
+    b = tuple(x[:, :, 2] - x[:, :, 0] for x in comp)
+    c = tuple(x[:, :, 3] - x[:, :, 0] for x in comp)
+    bxc = _cross3(b, c)
+    cxa = _cross3(c, a)
+    axb = _cross3(a, b)
+    det = a[0] * bxc[0] + a[1] * bxc[1] + a[2] * bxc[2]
     root = np.sqrt(det * det + 4.0 * (delta * delta)[:, None])
     sigma = 0.5 * (det + root)
     dsigma = 0.5 * (1.0 + det / root)
-    f2 = (a * a).sum(axis=2) + (b * b).sum(axis=2) + (c * c).sum(axis=2)
+    f2 = sum(v[k] * v[k] for v in (a, b, c) for k in range(3))
     s13 = np.cbrt(sigma)
     s23 = s13 * s13
     eta = f2 / (3.0 * s23)
     coef_lin = (2.0 / 3.0) / s23
     coef_det = (-(2.0 / 9.0) * f2 * dsigma) / (s23 * sigma)
-    g = np.empty(x.shape)
-    g[:, :, 1] = coef_lin[..., None] * a + coef_det[..., None] * bxc
-    g[:, :, 2] = coef_lin[..., None] * b + coef_det[..., None] * cxa
-    g[:, :, 3] = coef_lin[..., None] * c + coef_det[..., None] * axb
-    g[:, :, 0] = -(g[:, :, 1] + g[:, :, 2] + g[:, :, 3])
+    g = np.empty(nodes.shape + (3,))
+    for k in range(3):
+        g1 = coef_lin * a[k] + coef_det * bxc[k]
+        g2 = coef_lin * b[k] + coef_det * cxa[k]
+        g3 = coef_lin * c[k] + coef_det * axb[k]
+        g[:, :, 1, k] = g1
+        g[:, :, 2, k] = g2
+        g[:, :, 3, k] = g3
+        g[:, :, 0, k] = -(g1 + g2 + g3)
     return float(eta.sum()), nodes, g
 
 
