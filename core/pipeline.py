@@ -112,6 +112,28 @@ def thin_feature_warnings(surface, octree, max_regions=5) -> list:
     return out
 
 
+def validity_warnings(summary: dict, settings: Settings) -> list:
+    """Warnings for a final mesh a solver would reject: inverted or degenerate hexes.
+
+    ``summary`` is :func:`core.quality.quality_summary`'s dict. Each warning says how many hexes
+    are bad, the min scaled Jacobian, and which settings to change.
+    """
+    out = []
+    n_inverted = int(summary.get("n_sj_below_0", 0))
+    n_degenerate = int(summary.get("n_degenerate", 0))
+    if n_inverted or n_degenerate:
+        advice = []
+        if settings.clearing != "sdf":
+            advice.append(f"use clearing 'sdf' (now {settings.clearing!r})")
+        advice.append(f"raise the time budget (now {settings.time_budget:g} s) or the resolution")
+        out.append(
+            f"{n_inverted} inverted and {n_degenerate} degenerate hexes (min scaled Jacobian "
+            f"{summary.get('min_sj', float('nan')):.3f}): the mesh is not valid for a solver; "
+            + " or ".join(advice)
+        )
+    return out
+
+
 def check_size(octree, settings: Settings, available=None):
     """Refuse, before the expensive stages, a mesh that exceeds ``settings.max_hexes`` or the
     free memory; the message says which setting to change."""
@@ -226,6 +248,8 @@ def generate(surface, settings: Settings | None = None, progress=None, cancel=No
         "settings": settings.as_dict(),
     }
     report.update(quality_summary(points, hexes))
+    if settings.stage == "final":
+        runner.extra.setdefault("warnings", []).extend(validity_warnings(report, settings))
     report.update(runner.extra)
     if "kind" in cell_data:
         kinds, counts = np.unique(cell_data["kind"], return_counts=True)

@@ -36,6 +36,7 @@ def assert_valid_final(result, surface, min_sj, p99_edge_ratio=5.5):
     assert sj.min() >= min_sj, f"min SJ {sj.min():.3f} < {min_sj}"
     rep = result.report
     assert rep["final"]["optimisation"]["stop_reason"] != "time budget"
+    assert not any("inverted" in w for w in rep.get("warnings", [])), rep["warnings"]
     assert rep["max_edge_ratio"] <= 10, rep["max_edge_ratio"]
     assert rep["p99_edge_ratio"] <= p99_edge_ratio, rep["p99_edge_ratio"]
     conf = conformity(result.hexes)
@@ -58,14 +59,14 @@ def bone():
 def test_bone_final_mesh_is_valid_and_fitted(bone):
     surface, result = bone
     ref = reference("bone")
-    # the issue's bounds: min SJ at least the authors' (0.61; we measure 0.620 with the max-min
+    # the issue's bounds: min SJ at least the authors' (0.61; we measure 0.623 with the max-min
     # polish, 0.600 without) and 99th-percentile edge ratio at most 4 (we measure 3.999)
     assert_valid_final(result, surface, float(ref["ref_min_sj"]), p99_edge_ratio=4.0)
     # far fewer slivers than the authors' published mesh (max edge ratio 21.2)
     assert result.report["max_edge_ratio"] < float(ref["ref_max_edge_ratio"])
     h = hausdorff(result.points, result.hexes, surface.vertices, surface.triangles)
-    # target: max(0.5% of the diagonal, the authors' 0.49%); we measure 0.58% (issue core-2)
-    assert h["max_rel"] <= 0.01, h
+    # the issue's bound: max(0.5% of the diagonal, the authors' 0.49%); we measure 0.34%
+    assert h["max_rel"] <= 0.005, h
     assert h["mean_rel"] <= 0.002, h
     assert hex_components(result.hexes).max() == 0  # one solid, one connected volume
 

@@ -109,3 +109,23 @@ def test_thin_walls_are_reported(tmp_path):
     surface = Surface.from_arrays(v, t)
     warnings = thin_feature_warnings(surface, octree_for(surface, Settings(resolution=8)))
     assert warnings and "thinner than two finest cells" in warnings[0]
+
+
+def test_an_invalid_final_mesh_is_reported_with_what_to_change():
+    from core.pipeline import validity_warnings
+    from core.quality import quality_summary
+    from test_optimize import perturbed_grid
+
+    pts, hexes, _ = perturbed_grid(n=6, amplitude=0.45, seed=1)
+    summary = quality_summary(pts, hexes)
+    assert summary["n_sj_below_0"] > 5
+    (warning,) = validity_warnings(summary, Settings(clearing="vertex", time_budget=30.0))
+    assert warning.startswith(f"{summary['n_sj_below_0']} inverted and {summary['n_degenerate']} degenerate hexes")
+    assert f"min scaled Jacobian {summary['min_sj']:.3f}" in warning
+    assert "clearing 'sdf' (now 'vertex')" in warning and "time budget (now 30 s)" in warning
+    # the default rule is not suggested again
+    (warning,) = validity_warnings(summary, Settings())
+    assert "clearing" not in warning
+    # a valid mesh gets no warning
+    good, good_hexes, _ = perturbed_grid(n=4, amplitude=0.05, seed=0)
+    assert validity_warnings(quality_summary(good, good_hexes), Settings()) == []
