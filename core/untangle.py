@@ -47,8 +47,12 @@ def _frame_energy(p, hexes, delta):
     axb = _cross3(a, b)
     det = a[0] * bxc[0] + a[1] * bxc[1] + a[2] * bxc[2]
     root = np.sqrt(det * det + 4.0 * (delta * delta)[:, None])
+    # sigma = (det + root) / 2 cancels to 0 for det << -delta (inverted corners, small delta):
+    # use the equal 2 delta^2 / (root - det) there; d sigma / d det = sigma / root either way
     sigma = 0.5 * (det + root)
-    dsigma = 0.5 * (1.0 + det / root)
+    neg = det < 0
+    sigma[neg] = 2.0 * np.broadcast_to((delta * delta)[:, None], det.shape)[neg] / (root[neg] - det[neg])
+    dsigma = sigma / root
     f2 = sum(v[k] * v[k] for v in (a, b, c) for k in range(3))
     s13 = np.cbrt(sigma)
     s23 = s13 * s13

@@ -81,3 +81,16 @@ def test_nothing_to_do_returns_an_equal_copy():
     out, rep = untangle(pts, hexes, np.zeros(len(pts), bool), plane_closest(0.0), fixed=boundary)
     assert not rep["accepted"] and rep["n_bad_before"] == 0
     assert np.array_equal(out, pts) and out is not pts
+
+
+def test_strongly_inverted_corners_with_a_tiny_delta_keep_a_finite_energy():
+    # (det + sqrt(det^2 + 4 delta^2)) / 2 cancels to 0 in floating point when det << -delta;
+    # the energy and its gradient must stay finite (the L-BFGS line search needs them)
+    pts, hexes, _ = grid(1)
+    pts = pts.copy()
+    pts[hexes[0, 6]] = [-3.0, -3.0, -3.0]  # fold the far corner through the cube
+    assert scaled_jacobian(pts, hexes).min() < 0
+    with np.errstate(all="raise"):
+        e, _, g = _frame_energy(pts, hexes, np.full(1, 1e-9))
+    assert np.isfinite(e) and np.all(np.isfinite(g))
+    assert e > 1e6  # huge, as an inverted corner must be
