@@ -209,7 +209,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         HA = H[affected]
         frame_sj = _q.frame_scaled_jacobians(P, HA)  # (a, 9)
         rows_hex, rows_frame = np.nonzero(frame_sj < m + delta_c)
-        grads = _q.frame_scaled_jacobian_gradients(P, HA)[rows_hex, rows_frame]  # (r, 8, 3)
+        grads = _q.selected_frame_scaled_jacobian_gradients(P, HA[rows_hex], rows_frame)  # (r, 8, 3)
         loc = np.full(len(P), -1, dtype=np.int64)
         loc[nodes] = np.arange(len(nodes))
         # local edge length per node: the largest mean edge of its low hexes
@@ -258,12 +258,12 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         for d in range(3):
             has = n_var > d
             dx[has] += (y[offset[:-1][has] + d] * h[has])[:, None] * basis[has, :, d]
-        trial = P.copy()
-        trial[nodes] += dx
+        before = P[nodes]
+        P[nodes] += dx
         if on_s.any():
-            trial[nodes[on_s]] = np.asarray(project(trial[nodes[on_s]]), dtype=np.float64)
-        sj_new = _q.scaled_jacobian(trial, HA)
-        er_new = _q.edge_ratio(trial, HA)
+            P[nodes[on_s]] = np.asarray(project(P[nodes[on_s]]), dtype=np.float64)
+        sj_new = _q.scaled_jacobian(P, HA)
+        er_new = _q.edge_ratio(P, HA)
         # every cluster is judged on its own hexes (clusters share no hex: the decisions are exact)
         min_old = np.full(n_cl, np.inf)
         min_new = np.full(n_cl, np.inf)
@@ -287,7 +287,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         report["rejected_min"] += int((~rises & ~over_cap).sum())
         keep_node = ok[node_cl]
         keep_hex = ok[hex_cl]
-        P[nodes[keep_node]] = trial[nodes[keep_node]]
+        P[nodes[~keep_node]] = before[~keep_node]  # rejected clusters go back
         sj[affected[keep_hex]] = sj_new[keep_hex]
         er[affected[keep_hex]] = er_new[keep_hex]
         n_soft += int(soft_change[ok].sum())

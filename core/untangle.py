@@ -34,7 +34,7 @@ def _cross3(u, v):
 def _frame_energy(p, hexes, delta):
     """Energy (scalar) and node gradient contributions ((K,8 frames,4 nodes,3)) per hex.
 
-    Works on one contiguous (K, 8) array per coordinate (structure of arrays): about 3x faster
+    Works on one contiguous (K, 8) array per coordinate (structure of arrays): about 2x faster
     than (K, 8, 3) arrays whose last axis is too short for numpy's inner loops.
     """
     nodes = hexes[:, CORNER_FRAME_NODES]  # (K,8,4): origin, a end, b end, c end
