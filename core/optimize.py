@@ -219,6 +219,11 @@ class OptimizeOptions:
     polish_share: float = 0.5
     polish_edge_ratio: float = 8.0
 
+    @property
+    def sweep_share(self) -> float:
+        """Fraction of ``time_budget`` (and of the progress bar) for the sweeps; the polish gets the rest."""
+        return (1.0 - self.polish_share) if self.polish else 1.0
+
     def validated(self) -> "OptimizeOptions":
         if not (-1.0 < self.target_sj <= 1.0):
             raise ValueError("target_sj must lie in (-1, 1]")
@@ -531,7 +536,7 @@ class _Optimizer:
         self.rng = np.random.default_rng(options.seed)
         self.t0 = time.perf_counter()
         # the sweeps' share of the time budget (the rest is kept for the max-min polish)
-        self.budget = options.time_budget * ((1.0 - options.polish_share) if options.polish else 1.0)
+        self.budget = options.time_budget * options.sweep_share
         self.sj = _q.scaled_jacobian(points, hexes) if len(hexes) else np.zeros(0)
         self.t_obj = options.target_sj + options.margin
         self.log_spread = math.log(options.edge_spread)
@@ -1144,7 +1149,7 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
     st0 = state()
     min0, below0 = st0[0], st0[2]
     # progress: the sweeps fill [0, sweep_share], the polish the rest
-    sweep_share = (1.0 - o.polish_share) if o.polish else 1.0
+    sweep_share = o.sweep_share
     report = {
         "target_sj": float(target),
         "min_sj_before": min0,
