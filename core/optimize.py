@@ -78,18 +78,26 @@ A *sweep* is one step of the driver; ``report["history"]`` holds the min SJ afte
    neighbour, toward the mean of their edge neighbours), relaxation 1, 0.5 or 0.25 (largest
    accepted): when untangling ends and every ``smooth_every`` vertex sweeps. It evens out the
    node spacing of the buffer layer.
-4. **Max-min polish** (:mod:`core.maxmin`, option ``polish``): from the best state, sequential
-   linear programs raise the minimum over all hexes near it at once (the sweeps leave many
-   hexes at one floor value, which only a coupled move can lift); ``polish_share`` of the time
-   budget is kept for it. Measured at the authors' counts (bone, kitten): +0.02-0.035 min SJ
-   in 3-7 s, more than 20 further seconds of sweeps gave.
-5. **Stopping**: min SJ >= ``target_sj`` -> ``"target reached"``; ``patience`` sweeps without
+4. **Max-min polish** (:mod:`core.maxmin`, option ``polish``): from the best state,
+   sequential linear programs raise the minimum over all hexes near it at once (the sweeps
+   leave many hexes at one floor value, which only a coupled move can lift). The sweeps hand
+   over as soon as they slow down (min SJ up by less than ``polish_gain`` over the last
+   ``polish_window`` quality sweeps) or when their share of the budget (``1 - polish_share``)
+   is spent. Measured (bunny at the authors' count, 22k hexes): the polish reaches the same
+   0.5676 from 8 sweeps as from 45, in 26 s instead of 67 s.
+5. **Cycles**: after the polish, while time is left and the last cycle raised the min SJ by
+   at least ``cycle_gain``, the sweeps start again from the polished state (they redistribute
+   the neighbours of the floor hexes) and hand over to the polish again. Measured at default
+   density, 120 s: bunny 0.536 -> 0.543 in 5 cycles, glass2 0.600 -> 0.606 in 4.
+6. **Stopping**: min SJ >= ``target_sj`` -> ``"target reached"``; ``patience`` sweeps without
    progress (min SJ, or min SJ of the untangled hexes, up by ``min_gain``; 0.5% fewer hexes
-   below the target; fewer tangled hexes) in the last phase -> ``"no progress"``;
-   ``max_sweeps`` -> ``"sweep limit"``; the time budget (polled between L-BFGS trials and
-   colour classes) -> ``"time budget"``. The best state seen (highest min SJ, then highest
-   untangled min, then fewest hexes below target) is returned. ``cancel()`` is polled at the
-   same points and raises :class:`~core.errors.CancelledError`.
+   below the target; fewer tangled hexes) in the last phase, or a cycle below ``cycle_gain``
+   -> ``"no progress"``; ``max_sweeps`` -> ``"sweep limit"``; the time budget (polled between
+   L-BFGS trials, colour classes and LP iterations) -> ``"time budget"``. The best state seen
+   (highest min SJ, then highest untangled min, then fewest hexes below target) is returned.
+   ``cancel()`` is polled at the same points and raises :class:`~core.errors.CancelledError`.
+   ``report["cycles"]`` lists per cycle its sweeps, the min SJ after them and after the
+   polish, and the elapsed seconds; ``report["polish"]`` sums the polish runs.
 
 Determinism: the only random choice is the colouring priorities, drawn from
 ``numpy.random.default_rng(seed)``; sorts are stable or on unique keys, so identical inputs
@@ -198,6 +206,12 @@ class OptimizeOptions:
       ``polish_share`` of ``time_budget`` is kept for it (the sweeps get the rest), and
       ``polish_edge_ratio`` is its edge-ratio cap (a hex may not exceed ``max(its ratio,
       cap)``).
+    * ``polish_window``, ``polish_gain``: with ``polish``, the sweeps hand over to the polish as
+      soon as the min SJ rose by less than ``polish_gain`` over the last ``polish_window``
+      quality sweeps (0: only at the end of the sweeps' share of the budget or the other
+      stopping rules). After the polish, while time is left, the sweeps start again from the
+      polished state and hand over to the polish again (a *cycle*), as long as the previous
+      cycle raised the min SJ by at least ``cycle_gain``.
     """
 
     target_sj: float = 0.65
@@ -218,6 +232,9 @@ class OptimizeOptions:
     polish: bool = True
     polish_share: float = 0.5
     polish_edge_ratio: float = 8.0
+    polish_window: int = 3
+    polish_gain: float = 0.005
+    cycle_gain: float = 1e-3
 
     @property
     def sweep_share(self) -> float:
@@ -241,6 +258,8 @@ class OptimizeOptions:
             raise ValueError("global_iterations and smooth_every must be >= 0")
         if not (0.0 <= self.polish_share < 1.0 and self.polish_edge_ratio >= 1.0):
             raise ValueError("polish_share must lie in [0, 1) and polish_edge_ratio be >= 1")
+        if int(self.polish_window) < 0 or not (self.polish_gain >= 0 and self.cycle_gain >= 0):
+            raise ValueError("polish_window, polish_gain and cycle_gain must be >= 0")
         return self
 
 
@@ -548,6 +567,11 @@ class _Optimizer:
         self._smooth_classes = None
 
     # -- utilities ---------------------------------------------------------------------------
+
+    def set_points(self, points):
+        """Continue from ``points`` (copied): positions and per-hex SJs are replaced."""
+        self.P = np.array(points, dtype=np.float64, copy=True)
+        self.sj = _q.scaled_jacobian(self.P, self.hexes) if len(self.hexes) else np.zeros(0)
 
     def elapsed(self):
         return time.perf_counter() - self.t0
@@ -1065,6 +1089,21 @@ class _GlobalSweep:
 # Driver
 # --------------------------------------------------------------------------------------------
 
+def _merge_polish_reports(reports):
+    """One report for all the polish runs of the cycles (None if there was none): counts and
+    seconds summed, ``min_sj_before`` of the first run, ``min_sj_after`` and ``stop_reason`` of
+    the last, ``max_clusters`` the largest; ``runs`` is their number."""
+    if not reports:
+        return None
+    merged = {k: sum(r[k] for r in reports)
+              for k in ("iterations", "accepted", "rejected_min", "rejected_edge_ratio", "lp_failures")}
+    merged.update(max_clusters=max(r["max_clusters"] for r in reports),
+                  min_sj_before=reports[0]["min_sj_before"], min_sj_after=reports[-1]["min_sj_after"],
+                  seconds=round(sum(r["seconds"] for r in reports), 4),
+                  stop_reason=reports[-1]["stop_reason"], runs=len(reports))
+    return merged
+
+
 def _as_mask(x, n, name):
     if x is None:
         return np.zeros(n, dtype=bool)
@@ -1160,106 +1199,135 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
     history, history_valid, history_below, history_phase = [], [], [], []
     best = st0
     best_P = P.copy()
-    ref = st0  # state at the last progress
-    stall = 0
     phase = "untangle" if np.any(opt.sj <= o.untangle_sj) else "quality"
     opt.untangling = phase == "untangle"
-    glob = None  # _GlobalSweep of the current phase while it has not converged
-    global_done = o.global_iterations == 0
     n_global = n_vertex = n_untangle = since_smooth = 0
     sweeps = 0
+    cycles, polish_reports = [], []
     stop = STOP_TARGET if min0 >= target else None
-    while stop is None:
-        if sweeps >= o.max_sweeps:
-            stop = STOP_SWEEPS
-            break
-        if not opt.poll():
-            stop = STOP_TIME
-            break
-        if not global_done:
-            glob = _GlobalSweep(opt, untangling=(phase == "untangle"))
-            glob.run(int(o.global_iterations))
-            global_done = glob.converged
-            kind = "global"
-            n_global += 1
-            if phase == "quality" and not opt.timed_out:  # and push the worst hexes up
-                opt.vertex_sweep(untangling=False, band=_BAND)
-                kind = "global+band"
-        else:
-            opt.vertex_sweep(untangling=(phase == "untangle"))
-            kind = "vertex"
-            n_vertex += 1
-            since_smooth += 1
-            if (phase == "quality" and o.smooth_every and since_smooth >= o.smooth_every
-                    and not opt.timed_out):
-                opt.smooth_sweep()
-                since_smooth = 0
-        if phase == "untangle":
-            n_untangle += 1
-        sweeps += 1
-        st = state()
-        mn, below = st[0], st[2]
-        history.append(mn)
-        history_valid.append(st[1])
-        history_below.append(below)
-        history_phase.append(f"{phase}-{kind}")
-        if key(st) > key(best):
-            best, best_P = st, opt.P.copy()
-        if progress is not None:
-            frac = max(sweeps / max(o.max_sweeps, 1), opt.elapsed() / max(opt.budget, 1e-9))
-            if target > min0:
-                frac = max(frac, (mn - min0) / (target - min0))
-            progress(sweep_share * min(1.0, float(frac)),
-                     f"sweep {sweeps} ({phase}, {kind}): min SJ {mn:.4f} "
-                                            f"(untangled {st[1]:.4f}, {st[3]} tangled), "
-                                            f"{below} below {target:g}")
-        if opt.timed_out:
-            stop = STOP_TIME
-            break
-        if mn >= target:
-            stop = STOP_TARGET
-            break
-        if (st[0] >= ref[0] + o.min_gain or st[1] >= ref[1] + o.min_gain or st[3] < ref[3]
-                or below <= ref[2] - max(1, int(0.005 * ref[2]))):
-            ref = tuple(max(x, y) if i < 2 else min(x, y) for i, (x, y) in enumerate(zip(st, ref)))
-            stall = 0
-        else:
-            stall += 1
-        if not global_done and stall >= o.patience:  # the global sweeps stalled: go local
-            global_done = True
-            stall = 0
-        if phase == "untangle":
-            tangled = bool(np.any(opt.sj <= o.untangle_sj))
-            if not tangled or stall >= o.patience:
-                # untangling is over (or stuck): smooth the outer layers, then the quality phase
-                phase = "quality"
-                opt.untangling = False
-                opt.smooth_sweep()
-                global_done = o.global_iterations == 0
+    while stop is None:  # cycles: sweeps, then the max-min polish from the best state
+        cycle_start = best[0]
+        cycle_sweeps = 0
+        ref = state()  # state at the last progress
+        stall = 0
+        glob = None  # _GlobalSweep of the current phase while it has not converged
+        global_done = o.global_iterations == 0
+        quality_history = []  # min SJ after each quality-phase sweep of this cycle
+        while stop is None:
+            if sweeps >= o.max_sweeps:
+                stop = STOP_SWEEPS
+                break
+            if not opt.poll():
+                stop = STOP_TIME
+                break
+            if not global_done:
+                glob = _GlobalSweep(opt, untangling=(phase == "untangle"))
+                glob.run(int(o.global_iterations))
+                global_done = glob.converged
+                kind = "global"
+                n_global += 1
+                if phase == "quality" and not opt.timed_out:  # and push the worst hexes up
+                    opt.vertex_sweep(untangling=False, band=_BAND)
+                    kind = "global+band"
+            else:
+                opt.vertex_sweep(untangling=(phase == "untangle"))
+                kind = "vertex"
+                n_vertex += 1
+                since_smooth += 1
+                if (phase == "quality" and o.smooth_every and since_smooth >= o.smooth_every
+                        and not opt.timed_out):
+                    opt.smooth_sweep()
+                    since_smooth = 0
+            if phase == "untangle":
+                n_untangle += 1
+            sweeps += 1
+            cycle_sweeps += 1
+            st = state()
+            mn, below = st[0], st[2]
+            history.append(mn)
+            history_valid.append(st[1])
+            history_below.append(below)
+            history_phase.append(f"{phase}-{kind}")
+            if key(st) > key(best):
+                best, best_P = st, opt.P.copy()
+            if progress is not None:
+                frac = max(sweeps / max(o.max_sweeps, 1), opt.elapsed() / max(o.time_budget * sweep_share, 1e-9))
+                if target > min0:
+                    frac = max(frac, (mn - min0) / (target - min0))
+                progress(sweep_share * min(1.0, float(frac)),
+                         f"sweep {sweeps} ({phase}, {kind}): min SJ {mn:.4f} "
+                         f"(untangled {st[1]:.4f}, {st[3]} tangled), {below} below {target:g}")
+            if opt.timed_out:
+                stop = STOP_TIME
+                break
+            if mn >= target:
+                stop = STOP_TARGET
+                break
+            if phase == "quality":
+                quality_history.append(mn)
+                w = int(o.polish_window)
+                if (o.polish and w and len(quality_history) > w
+                        and quality_history[-1] - quality_history[-1 - w] < o.polish_gain):
+                    stop = STOP_NO_PROGRESS  # the sweeps slowed down: the polish does better now
+                    break
+            if (st[0] >= ref[0] + o.min_gain or st[1] >= ref[1] + o.min_gain or st[3] < ref[3]
+                    or below <= ref[2] - max(1, int(0.005 * ref[2]))):
+                ref = tuple(max(x, y) if i < 2 else min(x, y) for i, (x, y) in enumerate(zip(st, ref)))
                 stall = 0
-                ref = state()
-        elif stall >= o.patience:
-            stop = STOP_NO_PROGRESS
+            else:
+                stall += 1
+            if not global_done and stall >= o.patience:  # the global sweeps stalled: go local
+                global_done = True
+                stall = 0
+            if phase == "untangle":
+                tangled = bool(np.any(opt.sj <= o.untangle_sj))
+                if not tangled or stall >= o.patience:
+                    # untangling is over (or stuck): smooth the outer layers, then the quality phase
+                    phase = "quality"
+                    opt.untangling = False
+                    opt.smooth_sweep()
+                    global_done = o.global_iterations == 0
+                    stall = 0
+                    ref = state()
+            elif stall >= o.patience:
+                stop = STOP_NO_PROGRESS
+                break
+        swept = best[0]
+        if key(best) > key(state()):  # continue from the best state
+            opt.set_points(best_P)
+        if not (o.polish and stop != STOP_TARGET and len(hx) and opt.sj.min() > o.untangle_sj):
             break
-
-    if key(best) > key(state()):
-        final_P = best_P
-        sj_final = _q.scaled_jacobian(final_P, hx)
-    else:
-        final_P = opt.P
-        sj_final = opt.sj
-    polish_report = None
-    if o.polish and stop != STOP_TARGET and len(hx) and sj_final.min() > o.untangle_sj:
         if progress is not None:
-            progress(sweep_share, f"max-min polish from min SJ {float(sj_final.min()):.4f}")
-        final_P, polish_report = polish_min_sj(
-            final_P, hx, opt.movable, surface, project,
+            progress(sweep_share, f"max-min polish from min SJ {float(opt.sj.min()):.4f}")
+        polished, pr = polish_min_sj(
+            opt.P, hx, opt.movable, surface, project,
             lambda pts, verts: opt.normals(verts, pts),
             edge_ratio_cap=o.polish_edge_ratio,
             deadline=lambda: opt.elapsed() > o.time_budget,
             cancel=cancel,
         )
-        sj_final = _q.scaled_jacobian(final_P, hx)
+        polish_reports.append(pr)
+        opt.set_points(polished)
+        st = state()
+        if key(st) > key(best):
+            best, best_P = st, opt.P.copy()
+        cycles.append({"sweeps": int(cycle_sweeps), "min_sj_after_sweeps": float(swept),
+                       "min_sj_after_polish": float(best[0]), "seconds": round(opt.elapsed(), 4)})
+        if best[0] >= target:
+            stop = STOP_TARGET
+        elif pr["stop_reason"] == "time budget" or opt.elapsed() >= o.time_budget:
+            stop = STOP_TIME
+        elif best[0] < cycle_start + o.cycle_gain or sweeps >= o.max_sweeps:
+            stop = STOP_NO_PROGRESS if sweeps < o.max_sweeps else STOP_SWEEPS
+        else:  # time left and the cycle paid off: sweep again from the polished state
+            stop = None
+            opt.budget = opt.elapsed() + sweep_share * (o.time_budget - opt.elapsed())
+            opt.timed_out = False
+
+    if key(best) > key(state()):
+        opt.set_points(best_P)
+    final_P, sj_final = opt.P, opt.sj
+    polish_report = _merge_polish_reports(polish_reports)
     report.update({
         "stop_reason": stop,
         "sweeps": int(sweeps),
@@ -1279,6 +1347,7 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
         "history_below_target": [int(x) for x in history_below],
         "history_phase": history_phase,
         "polish": polish_report,
+        "cycles": cycles,
     })
     if progress is not None:
         progress(1.0, f"optimisation: {stop}, min SJ {report['min_sj_after']:.4f}")

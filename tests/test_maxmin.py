@@ -130,6 +130,29 @@ def test_optimiser_polish_lifts_the_octree_dual_above_the_sweeps_alone():
     assert edge_ratio(b, hexes).max() <= max(edge_ratio(a, hexes).max(), cap) + 1e-12
 
 
+def test_sweeps_hand_over_to_the_polish_when_they_slow_down_and_cycles_repeat_while_they_pay():
+    pts, hexes, fixed = central_octree_dual()
+    base = dict(target_sj=0.99, max_sweeps=200, time_budget=1e6)
+    # any gain below 1 over one sweep ends the sweeps: two quality sweeps, then the polish;
+    # a cycle must gain 1.0 to be repeated: exactly one cycle
+    once, r1 = optimize_mesh(pts, hexes, fixed=fixed, options=OptimizeOptions(
+        polish_window=1, polish_gain=1.0, cycle_gain=1.0, **base))
+    assert r1["sweeps"] == 2 and len(r1["cycles"]) == 1 and r1["stop_reason"] == "no progress"
+    assert r1["cycles"][0]["sweeps"] == 2
+    assert r1["cycles"][0]["min_sj_after_sweeps"] == pytest.approx(r1["history"][-1])
+    assert r1["polish"]["runs"] == 1
+    assert r1["cycles"][0]["min_sj_after_polish"] == pytest.approx(r1["min_sj_after"])
+    # cycles while each gains anything: more polish runs, never worse, history non-decreasing
+    many, r2 = optimize_mesh(pts, hexes, fixed=fixed, options=OptimizeOptions(
+        polish_window=1, polish_gain=1.0, cycle_gain=0.0, max_sweeps=12, target_sj=0.99, time_budget=1e6))
+    assert len(r2["cycles"]) > 1 and r2["polish"]["runs"] == len(r2["cycles"])
+    after = [c["min_sj_after_polish"] for c in r2["cycles"]]
+    assert np.all(np.diff(after) >= 0) and np.all(np.diff(r2["history"]) >= 0)
+    assert r2["min_sj_after"] >= r1["min_sj_after"]
+    assert r2["min_sj_after"] == pytest.approx(scaled_jacobian(many, hexes).min())
+    assert np.array_equal(many[fixed], pts[fixed])
+
+
 def test_the_count_above_the_soft_edge_ratio_does_not_grow():
     pts, hexes, boundary = valid_perturbed_grid()
     er0 = edge_ratio(pts, hexes)
