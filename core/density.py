@@ -4,8 +4,12 @@ The final count is estimated without the expensive stages: octree -> dual -> sig
 -> clearing, then ``core hexes + core boundary quads`` (one buffer hex per boundary quad).
 Restriction and component filtering change it by a few per mille. The count follows roughly
 a power law ``N ~ a * h**-p`` in the surface cell size ``h``; a secant search on
-``log N`` vs ``log h`` (starting with p = 2.5) lands within a few percent in 2-4 evaluations.
-The last evaluation is returned so the pipeline does not repeat it.
+``log N`` vs ``log h`` (starting with p = 2.2, the median first slope measured on the 14
+shared models; the later slopes ranged 1.6-2.8) stops within ``TOLERANCE`` (5%) of the target,
+usually after 2-3 evaluations, and after ``MAX_EVALUATIONS`` (4) at the latest. The count is a
+step function of ``h`` (cells change level in jumps; glass2: 12791, 12684, 12842, 12875 for
+four nearby sizes, 32 s of a 6-evaluation search), so more evaluations mostly buy noise; the
+best evaluation is returned (within 10% on all 14 models) so the pipeline does not repeat it.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from .dual import build_dual
 from .topology import boundary_quads
 
 TOLERANCE = 0.05
-MAX_EVALUATIONS = 6
+MAX_EVALUATIONS = 4
 
 
 @dataclass
@@ -48,7 +52,7 @@ def search_cell_size(surface, settings, dist, octree_for, initial_cell_size, ste
     """Secant search for ``settings.target_hexes``; returns ``(best probe, history)``."""
     target = float(settings.target_hexes)
     h = float(initial_cell_size)
-    p_exp = 2.5
+    p_exp = 2.2
     history = []
     best = None
     prev = None

@@ -64,9 +64,15 @@ def test_open_surface_is_refused_before_any_work():
 
 
 def test_target_hexes_lands_near_the_target(torus):
+    from core.density import MAX_EVALUATIONS
+
     r = generate(torus, Settings(stage="dual", target_hexes=3000))
-    est = r.report["density_search"][-1]["estimate"]
-    assert abs(est / 3000 - 1) < 0.15
+    history = r.report["density_search"]
+    assert 1 <= len(history) <= MAX_EVALUATIONS
+    best = min(history, key=lambda e: abs(np.log(e["estimate"] / 3000)))
+    assert abs(best["estimate"] / 3000 - 1) < 0.15
+    # the pipeline continues from the best evaluation (not necessarily the last)
+    assert r.report["surface_cell_size"] == pytest.approx(best["cell_size"])
 
 
 def test_size_guard_refuses_before_the_expensive_stages(torus):
