@@ -53,6 +53,9 @@ GROW, SHRINK = 1.5, 0.5
 LP_EDGE_MARGIN = 0.98
 #: Seconds per LP solve; a solve that hits it counts as a failed step (the radius shrinks).
 LP_TIME_LIMIT = 10.0
+#: SJ rows per LP: beyond them only the worst clusters enter (HiGHS' interior point takes about
+#: 0.4 s for 9,000 rows, 5 s per LP for the 147 clusters of bumpy_torus at 211k hexes).
+MAX_ROWS = 6000
 
 
 def _tangent_bases(normals):
@@ -141,9 +144,33 @@ def _active_clusters(H, nodes, ptr, hex_of, node_radius, min_radius):
             renumber[hex_cl[keep_hex]], r_cl[live])
 
 
+def _worst_clusters(sj, nodes, affected, node_cl, hex_cl, r_cl, frame_sj, row_limit, max_rows):
+    """Keep the worst clusters (lowest min SJ first) while their LP rows fit in ``max_rows``.
+
+    The first cluster is always kept; the others wait until they are among the worst (the
+    global minimum only depends on those). Rows are the frames below ``row_limit``. Returns
+    the arguments restricted to the kept clusters, renumbered 0..K-1 in their old order.
+    """
+    n_cl = len(r_cl)
+    rows = np.bincount(hex_cl, np.count_nonzero(frame_sj < row_limit, axis=1), minlength=n_cl)
+    if max_rows is None or rows.sum() <= max_rows:
+        return nodes, affected, node_cl, hex_cl, r_cl, frame_sj
+    cl_min = np.full(n_cl, np.inf)
+    np.minimum.at(cl_min, hex_cl, sj[affected])
+    order = np.argsort(cl_min, kind="stable")
+    fits = np.cumsum(rows[order]) <= max_rows
+    fits[0] = True
+    live = np.zeros(n_cl, dtype=bool)
+    live[order[fits]] = True
+    renumber = np.cumsum(live) - 1
+    keep_node, keep_hex = live[node_cl], live[hex_cl]
+    return (nodes[keep_node], affected[keep_hex], renumber[node_cl[keep_node]],
+            renumber[hex_cl[keep_hex]], r_cl[live], frame_sj[keep_hex])
+
+
 def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_ratio_cap=6.0,
                   edge_ratio_soft=4.0, soft_fraction=0.008, delta=0.03, delta_c=0.15, radius=0.05,
-                  max_radius=0.3, min_radius=1e-4,
+                  max_radius=0.3, min_radius=1e-4, max_rows=MAX_ROWS,
                   max_iterations=2000, deadline=None, cancel=None):
     """Raise the min SJ of ``hexes`` by sequential LPs; returns ``(points, report)``.
 
@@ -157,8 +184,13 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
     ``max_iterations``, at the deadline, or when some hex is inverted (the polish needs a valid
     mesh). The report has ``min_sj_before``/``after``, ``iterations``, ``accepted``,
     ``rejected_min`` (the exact min did not rise), ``rejected_edge_ratio``, ``lp_failures``,
-    ``max_clusters``, ``seconds`` and ``stop_reason``; ``accepted`` and the rejections count
+    ``max_clusters`` (active clusters), ``max_lp_clusters`` (clusters in one LP, see
+    ``max_rows``), ``seconds`` and ``stop_reason``; ``accepted`` and the rejections count
     cluster steps.
+
+    Each LP takes the clusters in order of their minimum SJ while their SJ rows fit in
+    ``max_rows`` (at least one; ``None``: all): on big meshes with many low spots the LP then
+    stays small, and the global minimum, set by the worst clusters, rises as fast.
 
     Edge ratios: no hex may exceed ``max(its ratio, edge_ratio_cap)``, and the number of hexes
     above ``edge_ratio_soft`` may not grow beyond ``max(its initial value, soft_fraction *
@@ -170,7 +202,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
     movable = np.asarray(movable, dtype=bool)
     surface = np.asarray(surface, dtype=bool)
     report = {"iterations": 0, "accepted": 0, "rejected_min": 0, "rejected_edge_ratio": 0, "lp_failures": 0,
-              "max_clusters": 0}
+              "max_clusters": 0, "max_lp_clusters": 0}
     if len(H) == 0:
         report.update(min_sj_before=1.0, min_sj_after=1.0, seconds=0.0, stop_reason="empty mesh")
         return P, report
@@ -204,10 +236,13 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
             stop = "converged"
             break
         report["iterations"] = it + 1
+        report["max_clusters"] = max(report["max_clusters"], len(r_cl))
+        frame_sj = _q.frame_scaled_jacobians(P, H[affected])  # (a, 9)
+        nodes, affected, node_cl, hex_cl, r_cl, frame_sj = _worst_clusters(
+            sj, nodes, affected, node_cl, hex_cl, r_cl, frame_sj, m + delta_c, max_rows)
         n_cl = len(r_cl)
-        report["max_clusters"] = max(report["max_clusters"], n_cl)
+        report["max_lp_clusters"] = max(report["max_lp_clusters"], n_cl)
         HA = H[affected]
-        frame_sj = _q.frame_scaled_jacobians(P, HA)  # (a, 9)
         rows_hex, rows_frame = np.nonzero(frame_sj < m + delta_c)
         grads = _q.selected_frame_scaled_jacobian_gradients(P, HA[rows_hex], rows_frame)  # (r, 8, 3)
         loc = np.full(len(P), -1, dtype=np.int64)

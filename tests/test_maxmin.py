@@ -188,9 +188,19 @@ def test_separate_bad_spots_are_independent_clusters_and_both_get_fixed():
     sj0 = scaled_jacobian(pts, hexes)
     around = [np.flatnonzero(np.any(hexes == s, axis=1)) for s in spots]
     assert abs(sj0[around[0]].min() - sj0[around[1]].min()) < 0.03  # both in the LP's band
-    out, rep = polish_min_sj(pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals)
+    # (30 iterations: both spots are at 0.999 after 20; near the perfect grid every hex enters
+    # the band and the LPs get slow and degenerate)
+    out, rep = polish_min_sj(pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals, max_iterations=30)
     sj1 = scaled_jacobian(out, hexes)
     assert rep["max_clusters"] == 2
     for a in around:
         assert sj1[a].min() > 0.9, sj1[a].min()
     assert sj1.min() > sj0.min()
+    # with room for one cluster's rows per LP, the worst spot goes first and the other waits
+    # its turn: both still end near the cube
+    out1, rep1 = polish_min_sj(pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals, max_rows=1,
+                               max_iterations=30)
+    sj2 = scaled_jacobian(out1, hexes)
+    for a in around:
+        assert sj2[a].min() > 0.9, sj2[a].min()
+    assert rep["max_lp_clusters"] == 2 and rep1["max_lp_clusters"] == 1 and rep1["max_clusters"] == 2
