@@ -1205,6 +1205,10 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
     n_global = n_vertex = n_untangle = since_smooth = 0
     sweeps = 0
     cycles, polish_reports = [], []
+
+    def spent():  # fraction of the time budget used, for the progress bar (1.0 only when done)
+        return min(0.99, opt.elapsed() / max(o.time_budget, 1e-9))
+
     stop = STOP_TARGET if min0 >= target else None
     while stop is None:  # cycles: sweeps, then the max-min polish from the best state
         cycle_start = best[0]
@@ -1255,7 +1259,8 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
                 frac = max(sweeps / max(o.max_sweeps, 1), opt.elapsed() / max(o.time_budget * sweep_share, 1e-9))
                 if target > min0:
                     frac = max(frac, (mn - min0) / (target - min0))
-                progress(sweep_share * min(1.0, float(frac)),
+                # later cycles: the share of the time budget spent
+                progress(max(sweep_share * min(1.0, float(frac)), spent()),
                          f"sweep {sweeps} ({phase}, {kind}): min SJ {mn:.4f} "
                          f"(untangled {st[1]:.4f}, {st[3]} tangled), {below} below {target:g}")
             if opt.timed_out:
@@ -1299,7 +1304,7 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
         if not (o.polish and stop != STOP_TARGET and len(hx) and opt.sj.min() > o.untangle_sj):
             break
         if progress is not None:
-            progress(sweep_share, f"max-min polish from min SJ {float(opt.sj.min()):.4f}")
+            progress(max(sweep_share, spent()), f"max-min polish from min SJ {float(opt.sj.min()):.4f}")
         polished, pr = polish_min_sj(
             opt.P, hx, opt.movable, surface, project,
             lambda pts, verts: opt.normals(verts, pts),
