@@ -138,10 +138,16 @@ def _active_clusters(H, nodes, ptr, hex_of, node_radius, min_radius):
     live = r_cl >= min_radius
     if live.all():
         return nodes, affected, node_cl, hex_cl, r_cl
+    return _keep_clusters(live, nodes, affected, node_cl, hex_cl, r_cl)
+
+
+def _keep_clusters(live, nodes, affected, node_cl, hex_cl, r_cl, *per_hex):
+    """Restrict the cluster arrays (and any ``per_hex`` arrays aligned with ``affected``) to
+    the clusters with ``live`` true, renumbered 0..K-1 in their old order."""
     renumber = np.cumsum(live) - 1
     keep_node, keep_hex = live[node_cl], live[hex_cl]
     return (nodes[keep_node], affected[keep_hex], renumber[node_cl[keep_node]],
-            renumber[hex_cl[keep_hex]], r_cl[live])
+            renumber[hex_cl[keep_hex]], r_cl[live], *(a[keep_hex] for a in per_hex))
 
 
 def _worst_clusters(sj, nodes, affected, node_cl, hex_cl, r_cl, frame_sj, row_limit, max_rows):
@@ -162,10 +168,7 @@ def _worst_clusters(sj, nodes, affected, node_cl, hex_cl, r_cl, frame_sj, row_li
     fits[0] = True
     live = np.zeros(n_cl, dtype=bool)
     live[order[fits]] = True
-    renumber = np.cumsum(live) - 1
-    keep_node, keep_hex = live[node_cl], live[hex_cl]
-    return (nodes[keep_node], affected[keep_hex], renumber[node_cl[keep_node]],
-            renumber[hex_cl[keep_hex]], r_cl[live], frame_sj[keep_hex])
+    return _keep_clusters(live, nodes, affected, node_cl, hex_cl, r_cl, frame_sj)
 
 
 def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_ratio_cap=6.0,

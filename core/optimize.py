@@ -97,7 +97,7 @@ A *sweep* is one step of the driver; ``report["history"]`` holds the min SJ afte
    (highest min SJ, then highest untangled min, then fewest hexes below target) is returned.
    ``cancel()`` is polled at the same points and raises :class:`~core.errors.CancelledError`.
    ``report["cycles"]`` lists per cycle its sweeps, the min SJ after them and after the
-   polish, and the elapsed seconds; ``report["polish"]`` sums the polish runs.
+   polish, why the polish stopped, and the elapsed seconds; ``report["polish"]`` sums the polish runs.
 
 Determinism: the only random choice is the colouring priorities, drawn from
 ``numpy.random.default_rng(seed)``; sorts are stable or on unique keys, so identical inputs
@@ -1318,7 +1318,8 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
         if key(st) > key(best):
             best, best_P = st, opt.P.copy()
         cycles.append({"sweeps": int(cycle_sweeps), "min_sj_after_sweeps": float(swept),
-                       "min_sj_after_polish": float(best[0]), "seconds": round(opt.elapsed(), 4)})
+                       "min_sj_after_polish": float(best[0]), "polish_stop": pr["stop_reason"],
+                       "seconds": round(opt.elapsed(), 4)})
         if best[0] >= target:
             stop = STOP_TARGET
         elif pr["stop_reason"] == "time budget" or opt.elapsed() >= o.time_budget:
