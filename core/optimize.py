@@ -565,6 +565,8 @@ class _Optimizer:
         self.counts = {"vertex_moves": 0, "smooth_moves": 0, "global_steps": 0,
                        "global_backtracked_nodes": 0, "projections": 0}
         self._smooth_classes = None
+        self.sweep_counts = {"global": 0, "vertex": 0, "untangle": 0}
+        self._since_smooth = 0  # vertex sweeps since the last smart Laplacian
 
     # -- utilities ---------------------------------------------------------------------------
 
@@ -874,6 +876,38 @@ class _Optimizer:
             self.sj[b.hex[hm]] = best_sj[hm]
             self.counts["smooth_moves"] += int(done.sum())
         return int(done.sum())
+
+    def sweep(self, phase, global_phase):
+        """One sweep of ``phase`` ("untangle" or "quality"); returns ``(kind, converged)``.
+
+        ``global_phase``: an L-BFGS global sweep (plus a band vertex sweep in the quality
+        phase), ``converged`` telling whether the global sweeps have converged; otherwise a
+        full vertex sweep, with the smart Laplacian every ``smooth_every`` of them in the
+        quality phase. Counts go to ``sweep_counts``.
+        """
+        o = self.o
+        converged = False
+        if global_phase:
+            glob = _GlobalSweep(self, untangling=(phase == "untangle"))
+            glob.run(int(o.global_iterations))
+            converged = glob.converged
+            kind = "global"
+            self.sweep_counts["global"] += 1
+            if phase == "quality" and not self.timed_out:  # and push the worst hexes up
+                self.vertex_sweep(untangling=False, band=_BAND)
+                kind = "global+band"
+        else:
+            self.vertex_sweep(untangling=(phase == "untangle"))
+            kind = "vertex"
+            self.sweep_counts["vertex"] += 1
+            self._since_smooth += 1
+            if (phase == "quality" and o.smooth_every and self._since_smooth >= o.smooth_every
+                    and not self.timed_out):
+                self.smooth_sweep()
+                self._since_smooth = 0
+        if phase == "untangle":
+            self.sweep_counts["untangle"] += 1
+        return kind, converged
 
     def smooth_sweep(self):
         """One smart-Laplacian pass: core-boundary layer first, then the surface layer."""
@@ -1202,7 +1236,6 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
     best_P = P.copy()
     phase = "untangle" if np.any(opt.sj <= o.untangle_sj) else "quality"
     opt.untangling = phase == "untangle"
-    n_global = n_vertex = n_untangle = since_smooth = 0
     sweeps = 0
     cycles, polish_reports = [], []
 
@@ -1215,7 +1248,6 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
         cycle_sweeps = 0
         ref = state()  # state at the last progress
         stall = 0
-        glob = None  # _GlobalSweep of the current phase while it has not converged
         global_done = o.global_iterations == 0
         quality_history = []  # min SJ after each quality-phase sweep of this cycle
         while stop is None:
@@ -1225,26 +1257,8 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
             if not opt.poll():
                 stop = STOP_TIME
                 break
-            if not global_done:
-                glob = _GlobalSweep(opt, untangling=(phase == "untangle"))
-                glob.run(int(o.global_iterations))
-                global_done = glob.converged
-                kind = "global"
-                n_global += 1
-                if phase == "quality" and not opt.timed_out:  # and push the worst hexes up
-                    opt.vertex_sweep(untangling=False, band=_BAND)
-                    kind = "global+band"
-            else:
-                opt.vertex_sweep(untangling=(phase == "untangle"))
-                kind = "vertex"
-                n_vertex += 1
-                since_smooth += 1
-                if (phase == "quality" and o.smooth_every and since_smooth >= o.smooth_every
-                        and not opt.timed_out):
-                    opt.smooth_sweep()
-                    since_smooth = 0
-            if phase == "untangle":
-                n_untangle += 1
+            kind, converged = opt.sweep(phase, global_phase=not global_done)
+            global_done = global_done or converged
             sweeps += 1
             cycle_sweeps += 1
             st = state()
@@ -1256,10 +1270,10 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
             if key(st) > key(best):
                 best, best_P = st, opt.P.copy()
             if progress is not None:
-                frac = max(sweeps / max(o.max_sweeps, 1), opt.elapsed() / max(o.time_budget * sweep_share, 1e-9))
+                frac = sweeps / max(o.max_sweeps, 1)
                 if target > min0:
                     frac = max(frac, (mn - min0) / (target - min0))
-                # later cycles: the share of the time budget spent
+                # the sweeps fill [0, sweep_share] (or the share of the time budget spent)
                 progress(max(sweep_share * min(1.0, float(frac)), spent()),
                          f"sweep {sweeps} ({phase}, {kind}): min SJ {mn:.4f} "
                          f"(untangled {st[1]:.4f}, {st[3]} tangled), {below} below {target:g}")
@@ -1338,9 +1352,9 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
     report.update({
         "stop_reason": stop,
         "sweeps": int(sweeps),
-        "global_sweeps": int(n_global),
-        "vertex_sweeps": int(n_vertex),
-        "untangle_sweeps": int(n_untangle),
+        "global_sweeps": int(opt.sweep_counts["global"]),
+        "vertex_sweeps": int(opt.sweep_counts["vertex"]),
+        "untangle_sweeps": int(opt.sweep_counts["untangle"]),
         "seconds": round(opt.elapsed(), 4),
         "min_sj_after": float(sj_final.min()) if len(sj_final) else 1.0,
         "n_inverted_after": int(np.count_nonzero(sj_final <= 0)),
