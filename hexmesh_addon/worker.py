@@ -31,6 +31,7 @@ _STAGE_WEIGHTS = (
     ("restriction", 0.03),
     ("buffer_layer", 0.05),
     ("optimise", 0.15),
+    ("recut", 0.05),
     ("report", 0.02),
     ("cage", 0.05),
 )

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import REFERENCE_CSV, SURFACES
+from test_recut import assert_best_attempt_kept
 from core.errors import CancelledError
 from core.exchange import read_surface
 from core.hausdorff import hausdorff
@@ -69,6 +70,11 @@ def test_bone_final_mesh_is_valid_and_fitted(bone):
     assert h["max_rel"] <= 0.005, h
     assert h["mean_rel"] <= 0.002, h
     assert hex_components(result.hexes).max() == 0  # one solid, one connected volume
+
+
+def test_bone_recut_keeps_the_better_mesh(bone):
+    _, result = bone
+    assert_best_attempt_kept(result)
 
 
 def test_bone_output_is_in_input_units(bone):
