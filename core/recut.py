@@ -8,8 +8,8 @@ the core hexes under the buffer hexes of the worst spot (the hexes within ``SPOT
 minimum connected to the minimum's hex) fills the notch; the final stage then runs again
 from the clearing result and the better mesh is kept (see :mod:`.final`).
 
-Measured (default density, one re-cut): bunny 0.543 -> 0.573, fertility 0.574 -> 0.606,
-glass2 0.603 -> 0.582 (kept the first mesh). Deleting those core hexes instead (a carve) was
+Measured (default density, first re-cut, whole final stage re-run): bunny 0.543 -> 0.573,
+fertility 0.574 -> 0.606, glass2 0.603 -> 0.582 (the first mesh is kept). Deleting those core hexes instead (a carve) was
 worse in both cases tried: an untangling failure on the bunny, glass2 0.603 -> 0.424; so only
 additions are made.
 

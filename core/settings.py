@@ -43,7 +43,8 @@ class Settings:
     clearance: float = 0.5
     #: min scaled Jacobian the optimiser aims for (final stage)
     quality_target: float = 0.65
-    #: wall-clock budget of the optimisation, seconds (best mesh so far is returned)
+    #: wall-clock budget of the optimisation (the first run and the re-cuts together), seconds
+    #: (best mesh so far is returned)
     time_budget: float = 120.0
     #: seed of every random choice (runs are deterministic)
     seed: int = 0

@@ -55,17 +55,21 @@ class _Progress:
     """Maps (stage, fraction) from the core onto one monotone overall fraction."""
 
     def __init__(self):
-        total = sum(w for _, w in _STAGE_WEIGHTS)
+        # spans in unnormalised weight units: the last stage ends exactly at ``total`` (the
+        # same additions in the same order), so its fraction 1.0 maps to exactly 1.0
+        self.total = sum(w for _, w in _STAGE_WEIGHTS)
         start = 0.0
         self.span = {}
         for name, weight in _STAGE_WEIGHTS:
-            self.span[name] = (start / total, weight / total)
+            self.span[name] = (start, weight)
             start += weight
         self.overall = 0.0
 
     def update(self, stage, fraction):
-        base, width = self.span.get(stage, (self.overall, 0.0))
-        value = base + width * min(max(float(fraction), 0.0), 1.0)
+        if stage not in self.span:
+            return self.overall
+        base, width = self.span[stage]
+        value = (base + width * min(max(float(fraction), 0.0), 1.0)) / self.total
         self.overall = max(self.overall, min(value, 1.0))
         return self.overall
 

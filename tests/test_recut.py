@@ -97,7 +97,10 @@ def assert_best_attempt_kept(result):
 
 
 @pytest.mark.slow
-def test_recut_lifts_the_bunny_to_the_authors_min_sj():
+def test_recut_lifts_the_bunny_to_the_authors_min_sj(monkeypatch):
+    from core import final
+
+    monkeypatch.setattr(final, "MAX_RECUTS", 1)  # one re-cut is what lifts it (keeps the test ~3 min)
     surface = read_surface(SURFACES / "bunny_tri.raw")
     result = generate(surface, Settings(time_budget=3600.0))
     recuts = assert_best_attempt_kept(result)
