@@ -35,6 +35,7 @@ class BufferLayer:
     buffer_hexes: np.ndarray  # (H + B,) bool
     partner: np.ndarray  # (S,) core vertex of each duplicate
     n_ray_placed: int = 0
+    quad_owner: np.ndarray | None = None  # (B,) core hex of each buffer hex's core quad
 
 
 def smoothed_vertex_normals(points, quads, vertices, steps=NORMAL_SMOOTHING_STEPS):
@@ -78,7 +79,7 @@ def place_on_surface(points, quads, boundary, closest, cast):
 
 def add_buffer_layer(points: np.ndarray, hexes: np.ndarray, closest, cast=None) -> BufferLayer:
     """Append the buffer layer (see module docstring for the placement)."""
-    quads, _ = boundary_quads(hexes)
+    quads, owner = boundary_quads(hexes)
     boundary = np.unique(quads)
     n = points.shape[0]
     dup = np.full(n, -1, dtype=np.int64)
@@ -93,4 +94,4 @@ def add_buffer_layer(points: np.ndarray, hexes: np.ndarray, closest, cast=None) 
     core_boundary[boundary] = True
     is_buffer = np.zeros(all_hexes.shape[0], dtype=bool)
     is_buffer[hexes.shape[0]:] = True
-    return BufferLayer(new_points, all_hexes, surface_nodes, core_boundary, is_buffer, boundary, n_ray)
+    return BufferLayer(new_points, all_hexes, surface_nodes, core_boundary, is_buffer, boundary, n_ray, owner)

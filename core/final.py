@@ -44,7 +44,7 @@ from .restriction import restrict
 from .smoothing import relax_outer_layers
 from .solids import solid_of_shell
 from .thickness import cast_rays
-from .topology import boundary_quads, hex_components
+from .topology import hex_components
 from .untangle import untangle_rounds
 
 KIND_BUFFER = 7
@@ -198,7 +198,7 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
     dual hexes ``core_in`` (N,) bool; the optimiser gets ``time_budget`` seconds.
 
     ``warm``: a previous :class:`_Attempt` (a re-cut): nodes it had start where it left them
-    (see :func:`_warm_start`) and the relaxation is skipped (it would undo that optimisation).
+    (see :func:`_warm_core_points`, :func:`_warm_surface_points`) and the relaxation is skipped (it would undo that optimisation).
     """
     hexes, points, d, dist, runner = c.hexes, c.points, c.d, c.dist, c.runner
 
@@ -225,7 +225,7 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
             "no core mesh is left inside the surface: the model is too thin for this density; "
             "increase the resolution (or lower cell_size)"
         )
-    if len(solids) < c.n_solids and opt_stage == "optimise":
+    if len(solids) < c.n_solids and warm is None:  # said once, by the first attempt
         runner.extra.setdefault("warnings", []).append(
             f"{c.n_solids - len(solids)} of {c.n_solids} solids got no core mesh (thinner than the cells); "
             "raise the resolution to mesh them"
@@ -276,7 +276,6 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
         )
 
     new_points, opt_report = timed("optimise", run_opt)
-    _, quad_owner = boundary_quads(core_hexes)
     return _Attempt(
         points=new_points,
         hexes=layer.hexes,
@@ -286,7 +285,7 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
         core_in=np.asarray(core_in, dtype=bool),
         core_mask=keep,
         core_dual_index=np.flatnonzero(keep),
-        quad_owner=quad_owner,
+        quad_owner=layer.quad_owner,
         core_node_dual=core_node_dual,
         partner=layer.partner,
         n_ray_placed=layer.n_ray_placed,
