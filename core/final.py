@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .buffer import add_buffer_layer
+from .cellkeys import sorted_contains
 from .clearing import keep_mask
 from .distance import TriangleSurfaceDistance
 from .errors import SurfaceError
@@ -301,9 +302,7 @@ def _warm_core_points(warm: _Attempt, core_points, core_hexes, core_node_dual, d
     point was in its core; a new point moves with the mean displacement (optimised minus dual
     position) of the known points of its hexes, else it keeps its dual position.
     Returns ``(points, known)``, ``known`` (n_core_points,) bool."""
-    pos = np.searchsorted(warm.core_node_dual, core_node_dual)
-    pos = np.minimum(pos, len(warm.core_node_dual) - 1)
-    known = warm.core_node_dual[pos] == core_node_dual
+    known, pos = sorted_contains(warm.core_node_dual, core_node_dual)  # core_node_dual is sorted
     out = core_points.copy()
     out[known] = warm.points[pos[known]]
     if known.all():
@@ -334,8 +333,7 @@ def _warm_surface_points(warm: _Attempt, layer, core_node_dual):
     prev_dual = warm.core_node_dual[warm.partner]
     order = np.argsort(prev_dual)
     now_dual = core_node_dual[layer.partner]
-    pos = np.minimum(np.searchsorted(prev_dual[order], now_dual), len(order) - 1)
-    hit = prev_dual[order][pos] == now_dual
+    hit, pos = sorted_contains(prev_dual[order], now_dual)
     prev_first_surface = warm.points.shape[0] - warm.partner.shape[0]
     out[n_core_points + np.flatnonzero(hit)] = warm.points[prev_first_surface + order[pos[hit]]]
     return out, hit
