@@ -52,7 +52,9 @@ def add_mesh_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
     dens.add_argument("--target-hexes", type=int, help="aim for this many hexes in the final mesh")
     m.add_argument("--max-refinement", type=int, help="extra levels for curvature/thickness (default 3)")
     m.add_argument("--quality-target", type=float, help="min scaled Jacobian the optimiser aims for (default 0.65)")
-    m.add_argument("--time-budget", type=float, help="optimisation time budget in seconds")
+    m.add_argument("--time-budget", type=float,
+                   help="optimisation budget in work seconds (counted work, about a wall second on the "
+                   "reference machine: results do not depend on the machine's load)")
     m.add_argument("--seed", type=int, help="random seed (default 0)")
     m.add_argument("--binary", action="store_true", help="binary output (VTK legacy, Gmsh 4.1)")
     m.add_argument("--force", action="store_true", help="overwrite an existing output file")

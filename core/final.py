@@ -196,7 +196,7 @@ class _Attempt:
 
 def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=None):
     """Components, restriction, buffer layer, relaxation, untangling and optimisation of the
-    dual hexes ``core_in`` (N,) bool; the optimiser gets ``time_budget`` seconds.
+    dual hexes ``core_in`` (N,) bool; the optimiser gets ``time_budget`` work seconds.
 
     ``warm``: a previous :class:`_Attempt` (a re-cut): nodes it had start where it left them
     (see :func:`_warm_core_points`, :func:`_warm_surface_points`) and the relaxation is skipped (it would undo that optimisation).

@@ -44,9 +44,14 @@ from scipy.optimize import linprog
 from scipy.sparse import bmat, csr_matrix
 from scipy.sparse.csgraph import connected_components
 
-from . import quality as _q
+from . import quality as _quality
+from . import workclock as _wc
 from .errors import CancelledError
 from .topology import csr_pairs, gather_rows
+
+#: the quality module with its kernels charged to the work clock (:mod:`.workclock`)
+_q = _wc.Metered(_quality, ("scaled_jacobian", "frame_scaled_jacobians", "edge_ratio",
+                            "selected_frame_scaled_jacobian_gradients"))
 
 GROW, SHRINK = 1.5, 0.5
 #: The LP's edge-ratio rows use the limits times this (their linearisation error stays inside).
@@ -227,6 +232,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         if deadline is not None and deadline():
             stop = "time budget"
             break
+        t_lp = time.perf_counter()  # the LP's charge covers its assembly too
         m = float(sj.min())
         low = np.flatnonzero(sj < m + delta)
         nodes = np.unique(H[low].ravel())
@@ -287,6 +293,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         # interior point: HiGHS' dual simplex was seen cycling on these degenerate LPs
         res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs-ipm",
                       options={"time_limit": LP_TIME_LIMIT})
+        _wc.charged("lp", A.nnz * max(int(getattr(res, "nit", 0) or 0), 1), time.perf_counter() - t_lp)
         if res.status != 0 or res.x is None:
             report["lp_failures"] += 1
             node_radius[nodes] *= SHRINK
@@ -299,7 +306,8 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         before = P[nodes]
         P[nodes] += dx
         if on_s.any():
-            P[nodes[on_s]] = np.asarray(project(P[nodes[on_s]]), dtype=np.float64)
+            with _wc.timed("project", int(on_s.sum())):
+                P[nodes[on_s]] = np.asarray(project(P[nodes[on_s]]), dtype=np.float64)
         sj_new = _q.scaled_jacobian(P, HA)
         er_new = _q.edge_ratio(P, HA)
         # every cluster is judged on its own hexes (clusters share no hex: the decisions are exact)

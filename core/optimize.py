@@ -92,7 +92,8 @@ A *sweep* is one step of the driver; ``report["history"]`` holds the min SJ afte
 6. **Stopping**: min SJ >= ``target_sj`` -> ``"target reached"``; ``patience`` sweeps without
    progress (min SJ, or min SJ of the untangled hexes, up by ``min_gain``; 0.5% fewer hexes
    below the target; fewer tangled hexes) in the last phase, or a cycle below ``cycle_gain``
-   -> ``"no progress"``; ``max_sweeps`` -> ``"sweep limit"``; the time budget (polled between
+   -> ``"no progress"``; ``max_sweeps`` -> ``"sweep limit"``; the time budget (in work seconds
+   of :mod:`core.workclock`, so a run ended by it is deterministic too; polled between
    L-BFGS trials, colour classes and LP iterations) -> ``"time budget"``. The best state seen
    (highest min SJ, then highest untangled min, then fewest hexes below target) is returned.
    ``cancel()`` is polled at the same points and raises :class:`~core.errors.CancelledError`.
@@ -117,11 +118,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import quality as _q
+from . import quality as _quality
+from . import workclock as _wc
 from .coloring import conflict_graph, independent_sets
 from .errors import CancelledError
 from .maxmin import polish_min_sj
 from .topology import csr_pairs as _csr, gather_rows as _gather
+
+#: the quality module with its kernels charged to the work clock (:mod:`.workclock`)
+_q = _wc.Metered(_quality, ("scaled_jacobian", "frame_scaled_jacobians", "frame_jacobians", "edge_lengths",
+                            "edge_ratio"))
 
 __all__ = [
     "OptimizeOptions",
@@ -182,7 +188,10 @@ class OptimizeOptions:
     """Options of :func:`optimize_mesh` (SJ values are 9-frame element scaled Jacobians).
 
     * ``target_sj``: stop as soon as the min SJ reaches it.
-    * ``time_budget``: wall-clock seconds; when spent, the best state seen is returned.
+    * ``time_budget``: work seconds (:mod:`core.workclock`: counted work, deterministic, about a
+      wall second on the reference machine); when spent, the best state seen is returned. A
+      wall-clock guard (``WALL_GUARD`` x budget + ``WALL_SLACK``) still ends a run on a very slow
+      machine (``report["wall_guard"]``).
     * ``max_sweeps``: maximum number of sweeps (global and vertex sweeps together).
     * ``patience``: sweeps without progress before switching from global to vertex sweeps, and
       then before stopping (``"no progress"``).
@@ -401,6 +410,12 @@ def _edges_cm(P):
 
 
 def _slot_frame_gradients(C, slot):
+    """:func:`_slot_frame_gradient_terms`, charged to the work clock (as an energy kernel)."""
+    with _wc.timed("energy", len(C)):
+        return _slot_frame_gradient_terms(C, slot)
+
+
+def _slot_frame_gradient_terms(C, slot):
     """Per-frame gradients w.r.t. one node per hex: ``dSJ (m, 9, 3)`` and ``dJ (m, 9, 3)``.
 
     ``C`` (m, 8, 3) hex coordinates, ``slot`` (m,) the local index (0..7) of the node. Chain
@@ -425,6 +440,12 @@ def _slot_frame_gradients(C, slot):
 
 
 def _energy_kernel(C, href, t_obj, eps_j, log_spread, edge_weight, want_grad):
+    """:func:`_energy_terms`, charged to the work clock."""
+    with _wc.timed("energy", len(C)):
+        return _energy_terms(C, href, t_obj, eps_j, log_spread, edge_weight, want_grad)
+
+
+def _energy_terms(C, href, t_obj, eps_j, log_spread, edge_weight, want_grad):
     """Per-hex global energy ``(m,)`` and its node gradient ``(m, 8, 3)`` (or None).
 
     ``C`` (m, 8, 3) coordinates, ``href`` (m,) fixed reference edge length of each hex (input
@@ -542,8 +563,10 @@ class _Batch:
 # --------------------------------------------------------------------------------------------
 
 class _Optimizer:
-    def __init__(self, points, hexes, surface, project, fixed, options, cancel):
+    def __init__(self, points, hexes, surface, project, fixed, options, cancel, clock):
         self.o = options
+        self.clock = clock
+        self.wall_guard = False
         self.P = points
         self.hexes = hexes
         self.surface = surface
@@ -553,7 +576,6 @@ class _Optimizer:
         self.movable = self.topo.used & ~fixed
         self.alpha = np.full(len(points), _ALPHA0)
         self.rng = np.random.default_rng(options.seed)
-        self.t0 = time.perf_counter()
         # the sweeps' share of the time budget (the rest is kept for the max-min polish)
         self.budget = options.time_budget * options.sweep_share
         self.sj = _q.scaled_jacobian(points, hexes) if len(hexes) else np.zeros(0)
@@ -576,13 +598,20 @@ class _Optimizer:
         self.sj = _q.scaled_jacobian(self.P, self.hexes) if len(self.hexes) else np.zeros(0)
 
     def elapsed(self):
-        return time.perf_counter() - self.t0
+        """Work seconds spent (:mod:`.workclock`): the budget's clock, deterministic."""
+        return self.clock.work
+
+    def out_of_wall_time(self):
+        """True (and remembered) once the wall-clock guard of :mod:`.workclock` has passed."""
+        if self.clock.wall() > _wc.WALL_GUARD * self.o.time_budget + _wc.WALL_SLACK:
+            self.wall_guard = True
+        return self.wall_guard
 
     def poll(self):
         """Cancel check (raises) and time check (False once the budget is spent)."""
         if self.cancel is not None and self.cancel():
             raise CancelledError("mesh optimisation cancelled")
-        if self.elapsed() > self.budget:
+        if self.elapsed() > self.budget or self.out_of_wall_time():
             self.timed_out = True
         return not self.timed_out
 
@@ -607,7 +636,8 @@ class _Optimizer:
     def _project(self, x, on_surface):
         if on_surface.any():
             x = x.copy()
-            x[on_surface] = np.asarray(self.project(x[on_surface]), dtype=np.float64).reshape(-1, 3)
+            with _wc.timed("project", int(on_surface.sum())):
+                x[on_surface] = np.asarray(self.project(x[on_surface]), dtype=np.float64).reshape(-1, 3)
             self.counts["projections"] += int(on_surface.sum())
         return x
 
@@ -1149,7 +1179,7 @@ def _as_mask(x, n, name):
 
 
 def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None, fixed=None,
-                  progress=None, cancel=None):
+                  progress=None, cancel=None, clock=None):
     """Raise the min scaled Jacobian of a hex mesh; returns ``(new_points, report)``.
 
     Parameters
@@ -1163,6 +1193,8 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
     options : :class:`OptimizeOptions` (defaults if ``None``).
     fixed : (V,) bool, nodes that never move (``None``: none).
     progress : optional ``callable(fraction in [0, 1], message)``, called after every sweep.
+    clock : optional :class:`~core.workclock.WorkClock` to charge (default: a new one); the
+        time budget is in its work seconds (deterministic), see :mod:`core.workclock`.
     cancel : optional ``callable() -> bool``, polled before every sweep, L-BFGS iteration and
         colour class; when it returns true :class:`~core.errors.CancelledError` is raised and
         nothing is returned.
@@ -1173,7 +1205,8 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
         ``target_sj``); unused and fixed nodes are unchanged.
     report : JSON-safe dict: ``stop_reason`` (``"target reached"``, ``"no progress"``,
         ``"sweep limit"`` or ``"time budget"``), ``sweeps``, ``global_sweeps``,
-        ``vertex_sweeps``, ``untangle_sweeps``, ``seconds``, ``min_sj_before``/``after``,
+        ``vertex_sweeps``, ``untangle_sweeps``, ``seconds`` (work seconds, :mod:`core.workclock`),
+        ``wall_seconds``, ``wall_guard``, ``work_seconds_by_kind``, ``min_sj_before``/``after``,
         ``n_inverted_before``/``after`` (SJ <= 0), ``n_below_target_before``/``after``,
         ``max_edge_ratio_before``/``after``, ``target_sj``, ``counts`` (moves, global steps,
         projections), ``history`` (min SJ after each sweep, non-decreasing),
@@ -1201,7 +1234,14 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
     if cancel is not None and cancel():
         raise CancelledError("mesh optimisation cancelled")
 
-    opt = _Optimizer(P, hx, surface, project, fix, o, cancel)
+    clock = clock if clock is not None else _wc.WorkClock()
+    with _wc.running(clock):
+        return _optimize(P, hx, surface, project, fix, o, progress, cancel, clock)
+
+
+def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock):
+    """The driver of :func:`optimize_mesh` (inputs validated, ``clock`` active)."""
+    opt = _Optimizer(P, hx, surface, project, fix, o, cancel, clock)
     target = o.target_sj
 
     def state():
@@ -1323,7 +1363,7 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
             opt.P, hx, opt.movable, surface, project,
             lambda pts, verts: opt.normals(verts, pts),
             edge_ratio_cap=o.polish_edge_ratio,
-            deadline=lambda: opt.elapsed() > o.time_budget,
+            deadline=lambda: opt.elapsed() > o.time_budget or opt.out_of_wall_time(),
             cancel=cancel,
         )
         polish_reports.append(pr)
@@ -1356,6 +1396,9 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
         "vertex_sweeps": int(opt.sweep_counts["vertex"]),
         "untangle_sweeps": int(opt.sweep_counts["untangle"]),
         "seconds": round(opt.elapsed(), 4),
+        "wall_seconds": round(clock.wall(), 4),
+        "wall_guard": bool(opt.wall_guard),
+        "work_seconds_by_kind": {k: round(v, 4) for k, v in clock.by_kind.items()},
         "min_sj_after": float(sj_final.min()) if len(sj_final) else 1.0,
         "n_inverted_after": int(np.count_nonzero(sj_final <= 0)),
         "n_below_target_after": int(np.count_nonzero(sj_final < target)),

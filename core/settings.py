@@ -43,8 +43,10 @@ class Settings:
     clearance: float = 0.5
     #: min scaled Jacobian the optimiser aims for (final stage)
     quality_target: float = 0.65
-    #: wall-clock budget of the optimisation (the first run and the re-cuts together), seconds
-    #: (best mesh so far is returned)
+    #: budget of the optimisation (the first run and the re-cuts together), in work seconds:
+    #: counted work, about a wall second on the reference 2-core machine, so a run that ends
+    #: at its budget gives the same mesh on a busy or slower machine (core.workclock; best mesh
+    #: so far is returned)
     time_budget: float = 120.0
     #: seed of every random choice (runs are deterministic)
     seed: int = 0

@@ -113,7 +113,10 @@ def settings_properties(skip_save=False):
             default=0.65, min=0.01, max=0.99, options=opts,
         ),
         "time_budget": FloatProperty(
-            name="Time Budget", description="Optimisation wall-clock budget in seconds (best mesh so far is kept)",
+            name="Time Budget",
+            description="Optimisation budget in work seconds: counted work, about a second each on a 2-core "
+                        "reference machine, so the result does not depend on the machine's load "
+                        "(best mesh so far is kept)",
             default=120.0, min=0.1, soft_max=3600.0, subtype="TIME_ABSOLUTE", unit="TIME_ABSOLUTE", options=opts,
         ),
         "max_refinement": IntProperty(

@@ -6,6 +6,7 @@ templates at min SJ 0.433). No timed assertions.
 """
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -275,6 +276,26 @@ def test_runs_are_deterministic():
     b, rb = optimize_mesh(points, hexes, surface, sphere_project(1.0), opts)
     assert np.array_equal(a, b)
     assert ra["history"] == rb["history"] and ra["counts"] == rb["counts"]
+
+
+def test_a_run_ended_by_its_budget_is_the_same_on_a_slower_machine():
+    """The budget is counted work (core.workclock): a projection 20x slower (a busy machine)
+    makes the run longer in wall time, not shorter in steps."""
+    points, hexes, surface, _ = pillowed_sphere(10)
+    opts = OptimizeOptions(target_sj=0.99, seed=3, time_budget=1.0, patience=50, max_sweeps=1000)
+    fast = sphere_project(1.0)
+
+    def slow(x):
+        time.sleep(0.002)
+        return fast(x)
+
+    a, ra = optimize_mesh(points, hexes, surface, fast, opts)
+    b, rb = optimize_mesh(points, hexes, surface, slow, opts)
+    assert ra["stop_reason"] == rb["stop_reason"] == STOP_TIME
+    assert np.array_equal(a, b) and ra["history"] == rb["history"] and ra["seconds"] == rb["seconds"]
+    assert rb["wall_seconds"] > ra["wall_seconds"] and not ra["wall_guard"] and not rb["wall_guard"]
+    assert 1.0 <= ra["seconds"] < 2.0  # work seconds: stops at the first poll past the budget
+    assert ra["polish"]["iterations"] >= 2 and ra["polish"] == {**rb["polish"], "seconds": ra["polish"]["seconds"]}
 
 
 def test_target_reached_stops_at_once_on_a_good_mesh():

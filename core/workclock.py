@@ -1,0 +1,147 @@
+"""A deterministic clock for the optimiser's time budget: counted work, not wall time.
+
+With a wall-clock budget, a run that ends at its budget stops after a different number of
+steps when the machine is busier, and the optimiser's path (hence the mesh) changes: the
+same input and settings gave wrench (default density) 0.541 alone on the machine, 0.539 and
+0.534 with one or two other jobs beside it. The optimiser and the max-min polish therefore measure their budget in *work
+seconds*: every costly primitive they call (quality kernels, the energy kernel, projections
+onto the surface, the polish iterations) is charged ``a + b * n**power`` seconds, ``n`` its
+size (hexes, points, LP non-zeros times iterations), with constants fitted on the
+reference 2-core machine (``COSTS``, see :func:`fit_costs`). On that machine, alone, a work
+second is about a wall second; on a slower or busier one the run takes longer and gives the
+same mesh.
+
+A wall-clock guard remains (``WALL_GUARD`` times the budget, plus ``WALL_SLACK`` seconds) so a
+run on a much slower machine still ends; a run it stops says so (``report["wall_guard"]``),
+and only such a run depends on the machine.
+
+The active clock is a :class:`contextvars.ContextVar`, so the worker thread of the Blender
+add-on and nested optimisations (re-cuts) each charge their own clock; code running without a
+clock charges nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import time
+
+import numpy as np
+
+#: kind -> (seconds per call, seconds per unit, power): a call of size n costs
+#: ``a + b * n**power``. Fitted with :func:`fit_costs` on recorded optimisations of the bunny
+#: (22k hexes) and wrench (73k hexes) on the reference machine (2 cores, numpy 2.4 / scipy
+#: 1.17), then multiplied by 1.2: the charged calls took 82% of the wall time in both runs (the
+#: rest is bookkeeping between them). The LP's size is non-zeros x iterations; its time grows
+#: with the square (interior-point fill-in). The same bunny run took 33 s and 46 s of wall time
+#: on two occasions: the machine's own speed varies that much, the work clock does not.
+COSTS = {
+    "hexes": (3.9e-4, 8.2e-7, 1),  # a quality kernel (SJ, frames, edges, gradients), per hex
+    "energy": (1.9e-4, 4.1e-6, 1),  # the energy (+ gradient) kernels, per hex
+    "project": (3.1e-3, 1.3e-5, 1),  # closest surface points, per point
+    "lp": (6.4e-2, 5.1e-14, 2),  # one polish iteration (assembly + LP solve)
+}
+#: the wall-clock guard: a run ends once this many times its budget (+ slack) has passed
+WALL_GUARD = 4.0
+WALL_SLACK = 30.0
+
+_current = contextvars.ContextVar("hexmesh_work_clock", default=None)
+
+
+class WorkClock:
+    """Work seconds charged so far (deterministic) and wall seconds since creation.
+
+    With ``record=True`` every charge also stores ``(kind, n, wall seconds of the call)`` in
+    ``records`` (only for :meth:`timed` charges), to fit ``COSTS``.
+    """
+
+    def __init__(self, record=False):
+        self.work = 0.0
+        self.t0 = time.perf_counter()
+        self.records = [] if record else None
+        self.by_kind = {k: 0.0 for k in COSTS}
+
+    def charge(self, kind, n):
+        a, b, power = COSTS[kind]
+        cost = a + b * float(n) ** power
+        self.work += cost
+        self.by_kind[kind] += cost
+
+    def wall(self):
+        return time.perf_counter() - self.t0
+
+
+@contextlib.contextmanager
+def running(clock: WorkClock):
+    """Make ``clock`` the one :func:`charge` and :func:`timed` charge inside the block."""
+    token = _current.set(clock)
+    try:
+        yield clock
+    finally:
+        _current.reset(token)
+
+
+def charge(kind, n):
+    """Charge the active clock (if any) for one ``kind`` call of size ``n``."""
+    clock = _current.get()
+    if clock is not None:
+        clock.charge(kind, n)
+
+
+def charged(kind, n, seconds):
+    """:func:`charge` for a call of size ``n`` (known only after it) that took ``seconds``."""
+    clock = _current.get()
+    if clock is not None:
+        clock.charge(kind, n)
+        if clock.records is not None:
+            clock.records.append((kind, float(n), float(seconds)))
+
+
+@contextlib.contextmanager
+def timed(kind, n):
+    """:func:`charge` for the call in the block; a recording clock also keeps its wall time."""
+    clock = _current.get()
+    if clock is None or clock.records is None:
+        if clock is not None:
+            clock.charge(kind, n)
+        yield
+        return
+    t0 = time.perf_counter()
+    yield
+    clock.records.append((kind, float(n), time.perf_counter() - t0))
+    clock.charge(kind, n)
+
+
+class Metered:
+    """``module`` with its ``(points, hexes, ...)`` functions in ``names`` charged as ``"hexes"``
+    by ``len(hexes)`` (the second argument); other attributes pass through unchanged."""
+
+    def __init__(self, module, names):
+        self._module = module
+        self._names = frozenset(names)
+
+    def __getattr__(self, name):
+        attr = getattr(self._module, name)
+        if name not in self._names:
+            return attr
+
+        def metered(*args, **kwargs):
+            with timed("hexes", len(args[1])):
+                return attr(*args, **kwargs)
+
+        return metered
+
+
+def fit_costs(records, powers=None):
+    """Least-squares ``(a, b)`` per kind from ``(kind, n, seconds)`` records, for
+    ``a + b * n**power`` (``powers`` kind -> power, default 1); returns kind -> ``(a, b,
+    number of records, their total seconds)``, ``a`` and ``b`` clipped at 0."""
+    out = {}
+    kinds = sorted({r[0] for r in records})
+    for kind in kinds:
+        n = np.array([r[1] for r in records if r[0] == kind])
+        t = np.array([r[2] for r in records if r[0] == kind])
+        A = np.stack([np.ones_like(n), n ** (powers or {}).get(kind, 1)], axis=1)
+        (a, b), *_ = np.linalg.lstsq(A, t, rcond=None)
+        out[kind] = (max(float(a), 0.0), max(float(b), 0.0), int(n.size), float(t.sum()))
+    return out
