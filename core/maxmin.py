@@ -56,8 +56,12 @@ _q = _wc.Metered(_quality, ("scaled_jacobian", "frame_scaled_jacobians", "edge_r
 GROW, SHRINK = 1.5, 0.5
 #: The LP's edge-ratio rows use the limits times this (their linearisation error stays inside).
 LP_EDGE_MARGIN = 0.98
-#: Seconds per LP solve; a solve that hits it counts as a failed step (the radius shrinks).
-LP_TIME_LIMIT = 10.0
+#: Interior-point iterations per LP solve (they usually take 20-40); a solve that hits the limit
+#: counts as a failed step (the radius shrinks). An iteration limit, not a time limit, so the
+#: outcome does not depend on the machine's speed (see :mod:`.workclock`).
+LP_MAX_ITERATIONS = 200
+#: Wall seconds per LP solve: only a guard against a pathological solve on a very slow machine.
+LP_TIME_LIMIT = 60.0
 #: SJ rows per LP: beyond them only the worst clusters enter (HiGHS' interior point takes about
 #: 0.4 s for 9,000 rows, 5 s per LP for the 147 clusters of bumpy_torus at 211k hexes).
 MAX_ROWS = 6000
@@ -292,7 +296,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         c[n_x:] = -1.0
         # interior point: HiGHS' dual simplex was seen cycling on these degenerate LPs
         res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs-ipm",
-                      options={"time_limit": LP_TIME_LIMIT})
+                      options={"maxiter": LP_MAX_ITERATIONS, "time_limit": LP_TIME_LIMIT})
         _wc.charged("lp", A.nnz * max(int(getattr(res, "nit", 0) or 0), 1), time.perf_counter() - t_lp)
         if res.status != 0 or res.x is None:
             report["lp_failures"] += 1

@@ -13,7 +13,8 @@ same mesh.
 
 A wall-clock guard remains (``WALL_GUARD`` times the budget, plus ``WALL_SLACK`` seconds) so a
 run on a much slower machine still ends; a run it stops says so (``report["wall_guard"]``),
-and only such a run depends on the machine.
+and only such a run depends on the machine (as would an LP solve that took 60 s,
+:data:`.maxmin.LP_TIME_LIMIT`; the polish's LPs are bounded by an iteration limit instead).
 
 The active clock is a :class:`contextvars.ContextVar`, so the worker thread of the Blender
 add-on and nested optimisations (re-cuts) each charge their own clock; code running without a
