@@ -48,6 +48,19 @@ def test_runs_are_deterministic():
     assert ra["iterations"] == rb["iterations"] and ra["accepted"] == rb["accepted"]
 
 
+def test_an_lp_at_its_iteration_limit_is_a_failed_step(monkeypatch):
+    from core import maxmin
+
+    pts, hexes, boundary = valid_perturbed_grid()
+    args = (pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals)
+    _, full = polish_min_sj(*args, max_iterations=5)
+    monkeypatch.setattr(maxmin, "LP_MAX_ITERATIONS", 1)  # the larger LPs need more (presolve ends some)
+    out, limited = polish_min_sj(*args, max_iterations=5)
+    assert full["lp_failures"] == 0 and limited["lp_failures"] >= 1
+    assert limited["accepted"] < full["accepted"]
+    assert scaled_jacobian(out, hexes).min() >= scaled_jacobian(pts, hexes).min()
+
+
 def test_units_do_not_matter():
     # the LP works in displacement / edge length: the same steps are accepted at any scale
     # (the LP optimum is degenerate, so the points agree to the LP's tolerance, not bit for bit)
