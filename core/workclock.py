@@ -16,6 +16,11 @@ run on a much slower machine still ends; a run it stops says so (``report["wall_
 and only such a run depends on the machine (as would an LP solve that took 60 s,
 :data:`.maxmin.LP_TIME_LIMIT`; the polish's LPs are bounded by an iteration limit instead).
 
+A consequence: making a kernel faster no longer buys more optimisation within a budget until
+``COSTS`` is fitted again (record a run with ``WorkClock(record=True)`` passed as
+``optimize_mesh(..., clock=...)``, then :func:`fit_costs` on ``clock.records``; multiply by
+wall time / recorded time).
+
 The active clock is a :class:`contextvars.ContextVar`, so the worker thread of the Blender
 add-on and nested optimisations (re-cuts) each charge their own clock; code running without a
 clock charges nothing.
