@@ -5,7 +5,7 @@ steps when the machine is busier, and the optimiser's path (hence the mesh) chan
 same input and settings gave wrench (default density) 0.541 alone on the machine, 0.539 and
 0.534 with one or two other jobs beside it. The optimiser and the max-min polish therefore measure their budget in *work
 seconds*: every costly primitive they call (quality kernels, the energy kernel, projections
-onto the surface, the polish iterations) is charged ``a + b * n**power`` seconds, ``n`` its
+onto the surface, the polish iterations) is charged ``a + b * n`` seconds, ``n`` its
 size (hexes, points, LP non-zeros times iterations), with constants fitted on the
 reference 2-core machine (``COSTS``, see :func:`fit_costs`). On that machine, alone, a work
 second is about a wall second; on a slower or busier one the run takes longer and gives the
@@ -34,18 +34,22 @@ import time
 
 import numpy as np
 
-#: kind -> (seconds per call, seconds per unit, power): a call of size n costs
-#: ``a + b * n**power``. Fitted with :func:`fit_costs` on recorded optimisations of the bunny
-#: (22k hexes) and wrench (73k hexes) on the reference machine (2 cores, numpy 2.4 / scipy
-#: 1.17), then multiplied by 1.2: the charged calls took 82% of the wall time in both runs (the
-#: rest is bookkeeping between them). The LP's size is non-zeros x iterations; its time grows
-#: with the square (interior-point fill-in). The same bunny run took 33 s and 46 s of wall time
-#: on two occasions: the machine's own speed varies that much, the work clock does not.
+#: kind -> (seconds per call, seconds per unit): a call of size n costs ``a + b * n``. Fitted
+#: with :func:`fit_costs` on recorded optimisations on the reference machine (2 cores, numpy
+#: 2.4 / scipy 1.17): the kernels on the bunny (22k hexes) and wrench (73k hexes), multiplied
+#: by 1.2 (the charged calls took 82% of the wall time: the rest is bookkeeping between them);
+#: the polish iterations (assembly + LP solve, size = LP non-zeros x interior-point
+#: iterations) on the bunny, holes3 (35k) and sphereInShell (108k) at the authors' counts. A
+#: first fit of the LPs growing with the square of that size matched bunny and wrench but
+#: charged holes3 and sphereInShell 2-3x their time (their optimisations got half the
+#: steps: sphereInShell 0.629 -> 0.615); the linear law is within 20% on all five. The same
+#: bunny run took 33 s and 46 s of wall time on two occasions: the machine's own speed varies
+#: that much, the work clock does not.
 COSTS = {
-    "hexes": (3.9e-4, 8.2e-7, 1),  # a quality kernel (SJ, frames, edges, gradients), per hex
-    "energy": (1.9e-4, 4.1e-6, 1),  # the energy (+ gradient) kernels, per hex
-    "project": (3.1e-3, 1.3e-5, 1),  # closest surface points, per point
-    "lp": (6.4e-2, 5.1e-14, 2),  # one polish iteration (assembly + LP solve)
+    "hexes": (3.9e-4, 8.2e-7),  # a quality kernel (SJ, frames, edges, gradients), per hex
+    "energy": (1.9e-4, 4.1e-6),  # the energy (+ gradient) kernels, per hex
+    "project": (3.1e-3, 1.3e-5),  # closest surface points, per point
+    "lp": (5.0e-3, 1.4e-7),  # one polish iteration, per LP non-zero x iteration
 }
 #: the wall-clock guard: a run ends once this many times its budget (+ slack) has passed
 WALL_GUARD = 4.0
@@ -68,8 +72,8 @@ class WorkClock:
         self.by_kind = {k: 0.0 for k in COSTS}
 
     def charge(self, kind, n):
-        a, b, power = COSTS[kind]
-        cost = a + b * float(n) ** power
+        a, b = COSTS[kind]
+        cost = a + b * float(n)
         self.work += cost
         self.by_kind[kind] += cost
 
@@ -138,16 +142,16 @@ class Metered:
         return metered
 
 
-def fit_costs(records, powers=None):
-    """Least-squares ``(a, b)`` per kind from ``(kind, n, seconds)`` records, for
-    ``a + b * n**power`` (``powers`` kind -> power, default 1); returns kind -> ``(a, b,
-    number of records, their total seconds)``, ``a`` and ``b`` clipped at 0."""
+def fit_costs(records):
+    """Least-squares ``(a, b)`` per kind from ``(kind, n, seconds)`` records, for ``a + b * n``;
+    returns kind -> ``(a, b, number of records, their total seconds)``, ``a`` and ``b`` clipped
+    at 0."""
     out = {}
     kinds = sorted({r[0] for r in records})
     for kind in kinds:
         n = np.array([r[1] for r in records if r[0] == kind])
         t = np.array([r[2] for r in records if r[0] == kind])
-        A = np.stack([np.ones_like(n), n ** (powers or {}).get(kind, 1)], axis=1)
+        A = np.stack([np.ones_like(n), n], axis=1)
         (a, b), *_ = np.linalg.lstsq(A, t, rcond=None)
         out[kind] = (max(float(a), 0.0), max(float(b), 0.0), int(n.size), float(t.sum()))
     return out

@@ -11,23 +11,23 @@ from core import workclock as wc
 def test_charges_go_to_the_active_clock_only():
     wc.charge("hexes", 1000)  # no clock: nothing happens
     outer, inner = wc.WorkClock(), wc.WorkClock()
-    a, b, p = wc.COSTS["hexes"]
+    a, b = wc.COSTS["hexes"]
     with wc.running(outer):
         wc.charge("hexes", 1000)
         with wc.running(inner):
             wc.charge("project", 10)
         wc.charge("hexes", 0)
-    assert np.isclose(outer.work, (a + b * 1000**p) + a)
+    assert np.isclose(outer.work, (a + b * 1000) + a)
     assert np.isclose(inner.work, wc.COSTS["project"][0] + wc.COSTS["project"][1] * 10)
     assert inner.by_kind["project"] == inner.work and outer.by_kind["project"] == 0.0
 
 
-def test_the_lp_cost_grows_with_the_square_of_its_size():
-    clock = wc.WorkClock()
-    a, b, _ = wc.COSTS["lp"]
+def test_charged_takes_the_size_after_the_call_and_records_its_time():
+    clock = wc.WorkClock(record=True)
+    a, b = wc.COSTS["lp"]
     with wc.running(clock):
         wc.charged("lp", 2e6, 0.5)
-    assert np.isclose(clock.work, a + b * 4e12)
+    assert np.isclose(clock.work, a + b * 2e6) and clock.records == [("lp", 2e6, 0.5)]
 
 
 def test_work_does_not_depend_on_how_long_the_calls_take():
@@ -55,13 +55,13 @@ def test_metered_module_charges_by_hex_count_and_passes_constants():
         sj = metered.scaled_jacobian(pts, hexes)
         metered.edge_ratio(pts, hexes)  # not in the metered names: free
     assert np.allclose(sj, 1.0)
-    a, b, _ = wc.COSTS["hexes"]
+    a, b = wc.COSTS["hexes"]
     assert np.isclose(clock.work, a + 5 * b)
 
 
-def test_fit_costs_recovers_a_linear_and_a_square_law():
+def test_fit_costs_recovers_the_linear_laws():
     n = np.arange(1, 50, dtype=float)
-    records = [("hexes", x, 0.01 + 0.002 * x) for x in n] + [("lp", x, 0.5 + 0.003 * x * x) for x in n]
-    fit = wc.fit_costs(records, powers={"lp": 2})
+    records = [("hexes", x, 0.01 + 0.002 * x) for x in n] + [("lp", x, 0.5 + 0.003 * x) for x in n]
+    fit = wc.fit_costs(records)
     assert np.allclose(fit["hexes"][:2], (0.01, 0.002)) and fit["hexes"][2] == len(n)
     assert np.allclose(fit["lp"][:2], (0.5, 0.003))
