@@ -113,7 +113,6 @@ spinning, which made everything else several times slower on the shared 2-core m
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np

@@ -3,13 +3,13 @@
 With a wall-clock budget, a run that ends at its budget stops after a different number of
 steps when the machine is busier, and the optimiser's path (hence the mesh) changes: the
 same input and settings gave wrench (default density) 0.541 alone on the machine, 0.539 and
-0.534 with one or two other jobs beside it. The optimiser and the max-min polish therefore measure their budget in *work
-seconds*: every costly primitive they call (quality kernels, the energy kernel, projections
-onto the surface, the polish iterations) is charged ``a + b * n`` seconds, ``n`` its
-size (hexes, points, LP non-zeros times iterations), with constants fitted on the
-reference 2-core machine (``COSTS``, see :func:`fit_costs`). On that machine, alone, a work
-second is about a wall second; on a slower or busier one the run takes longer and gives the
-same mesh.
+0.534 with one or two other jobs beside it. The optimiser and the max-min polish therefore
+measure their budget in *work seconds*: every costly primitive they call (quality kernels,
+the energy kernel, projections onto the surface, the polish iterations) is charged
+``a + b * n`` seconds, ``n`` its size (hexes, points, LP non-zeros times iterations), with
+constants fitted on the reference 2-core machine (``COSTS``, see :func:`fit_costs`). On that
+machine, alone, a work second is about a wall second; on a slower or busier one the run takes
+longer and gives the same mesh.
 
 A wall-clock guard remains (``WALL_GUARD`` times the budget, plus ``WALL_SLACK`` seconds) so a
 run on a much slower machine still ends; a run it stops says so (``report["wall_guard"]``),
