@@ -42,7 +42,8 @@ import numpy as np
 #: iterations) on the bunny, holes3 (35k) and sphereInShell (108k) at the authors' counts. A
 #: first fit of the LPs growing with the square of that size matched bunny and wrench but
 #: charged holes3 and sphereInShell 2-3x their time (their optimisations got half the
-#: steps: sphereInShell 0.629 -> 0.615); the linear law is within 20% on all five. The same
+#: steps: sphereInShell 0.629 -> 0.615); the linear law is within 25% of the LP time on the
+#: four recorded runs, and their total work within 6% of their wall time. The same
 #: bunny run took 33 s and 46 s of wall time on two occasions: the machine's own speed varies
 #: that much, the work clock does not.
 COSTS = {
