@@ -63,7 +63,7 @@ class WorkClock:
     """Work seconds charged so far (deterministic) and wall seconds since creation.
 
     With ``record=True`` every charge also stores ``(kind, n, wall seconds of the call)`` in
-    ``records`` (only for :meth:`timed` charges), to fit ``COSTS``.
+    ``records``, to fit ``COSTS``.
     """
 
     def __init__(self, record=False):
@@ -84,7 +84,7 @@ class WorkClock:
 
 @contextlib.contextmanager
 def running(clock: WorkClock):
-    """Make ``clock`` the one :func:`charge` and :func:`timed` charge inside the block."""
+    """Make ``clock`` the one :func:`charged` and :func:`timed` charge inside the block."""
     token = _current.set(clock)
     try:
         yield clock
@@ -92,15 +92,9 @@ def running(clock: WorkClock):
         _current.reset(token)
 
 
-def charge(kind, n):
-    """Charge the active clock (if any) for one ``kind`` call of size ``n``."""
-    clock = _current.get()
-    if clock is not None:
-        clock.charge(kind, n)
-
-
 def charged(kind, n, seconds):
-    """:func:`charge` for a call of size ``n`` (known only after it) that took ``seconds``."""
+    """Charge the active clock (if any) for one ``kind`` call of size ``n`` that took ``seconds``
+    (kept by a recording clock)."""
     clock = _current.get()
     if clock is not None:
         clock.charge(kind, n)
@@ -110,17 +104,10 @@ def charged(kind, n, seconds):
 
 @contextlib.contextmanager
 def timed(kind, n):
-    """:func:`charge` for the call in the block; a recording clock also keeps its wall time."""
-    clock = _current.get()
-    if clock is None or clock.records is None:
-        if clock is not None:
-            clock.charge(kind, n)
-        yield
-        return
+    """:func:`charged` for the call in the block, with its wall time."""
     t0 = time.perf_counter()
     yield
-    clock.records.append((kind, float(n), time.perf_counter() - t0))
-    clock.charge(kind, n)
+    charged(kind, n, time.perf_counter() - t0)
 
 
 class Metered:

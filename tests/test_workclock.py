@@ -9,14 +9,14 @@ from core import workclock as wc
 
 
 def test_charges_go_to_the_active_clock_only():
-    wc.charge("hexes", 1000)  # no clock: nothing happens
+    wc.charged("hexes", 1000, 0.0)  # no clock: nothing happens
     outer, inner = wc.WorkClock(), wc.WorkClock()
     a, b = wc.COSTS["hexes"]
     with wc.running(outer):
-        wc.charge("hexes", 1000)
+        wc.charged("hexes", 1000, 0.0)
         with wc.running(inner):
-            wc.charge("project", 10)
-        wc.charge("hexes", 0)
+            wc.charged("project", 10, 0.0)
+        wc.charged("hexes", 0, 0.0)
     assert np.isclose(outer.work, (a + b * 1000) + a)
     assert np.isclose(inner.work, wc.COSTS["project"][0] + wc.COSTS["project"][1] * 10)
     assert inner.by_kind["project"] == inner.work and outer.by_kind["project"] == 0.0
