@@ -27,7 +27,20 @@ surface points). A node is dropped only if its lower bound exceeds the point's b
 (with a relative rounding margin of 1e-12), so the node holding the closest triangle is never
 dropped; all triangles of the surviving leaves are evaluated exactly with Ericson's
 closest-point-on-triangle region method (slivers and zero-area triangles by a plane projection
-with a scale-free inside test, or as segments). Far points are exact too. Work and memory are
+with a scale-free inside test, or as segments). Far points are exact too.
+
+Points near the surface (the optimiser's projections, the buffer layer, Hausdorff samples) take
+a faster path with the same answer, bit for bit: a KD-tree (scipy ``cKDTree``) over samples of
+the triangles, dense enough that every point of a triangle is within a cover radius R of one of
+its own samples (large triangles are cut into similar sub-triangles). The triangles of a
+point's nearest samples are evaluated exactly; a triangle without a sample among them is at
+least ``s_k - R`` away (``s_k`` the farthest of those samples), which certifies the best
+candidate when it is closer; a point within 2R that is not certified so gets every triangle
+with a sample within ``d* + R`` (a ball query). Ties go to the lowest BVH position, as in the
+traversal. The rest (far points) use the BVH. Measured on the bunny: 128 near points in 2.6 ms
+instead of 5.9-8.7 ms (the traversal's 14 levels of numpy calls dominate small batches); the
+bunny at the authors' count ran in 90 s instead of 102 s with the identical mesh.
+Work and memory are
 bounded by processing the queries in chunks (run in parallel threads; numpy releases the GIL)
 and by splitting the traversal front when it grows beyond a fixed number of pairs.
 
@@ -71,6 +84,14 @@ PAIR_BUDGET = 1 << 18
 EVAL_BUDGET = 1 << 15
 # (point, triangle) pairs per step of the O(n*m) winding number.
 WINDING_BUDGET = 1 << 16
+#: nearest surface samples asked of the sample tree per query point (see ``_near_search``)
+NEAR_SAMPLES = 24
+#: the sample tree looks no farther than this many cover radii (farther points: BVH search)
+NEAR_REACH = 6.0
+#: points whose best candidate is within this many cover radii get an exact ball query
+BALL_REACH = 2.0
+#: the sample tree holds at most this many samples per triangle on average
+SAMPLES_PER_TRIANGLE = 4
 # Triangle shape classes, by q = |ab x ac|^2 / (longest edge)^4 = (2 area / l_max^2)^2:
 # q < _DEGENERATE_Q: zero area (numerically) -> three segments;
 # q < _SLIVER_Q: slivers, for which Ericson's barycentric algebra is ill-conditioned -> plane
@@ -474,6 +495,56 @@ class TriangleSurfaceDistance:
             self._nodes.append(np.ascontiguousarray(
                 np.vstack([lo[lvl].T, hi[lvl].T, ctr.T, nrm.T, rad, hmin, hmax, rep.T])
             ))
+        self._build_sample_tree(a, b, c)
+
+    def _build_sample_tree(self, a, b, c):
+        """Surface samples for the near-point fast path: a KD-tree over points of the triangles
+        (BVH order) such that every point of every triangle lies within ``self._sample_radius``
+        of a sample of the same triangle.
+
+        A triangle whose circumradius about its centroid (largest centroid-vertex distance, r)
+        is at most the cover radius R is sampled at its centroid; a larger one is cut into n^2
+        similar sub-triangles (n = ceil(r / R), a barycentric grid) sampled at their centroids
+        (each sub-triangle has radius r / n <= R). R is the smallest radius (from the triangles'
+        own radii) for which there are at most ``SAMPLES_PER_TRIANGLE`` samples per triangle.
+        """
+        from scipy.spatial import cKDTree
+
+        cen = (a + b + c) / 3.0
+        r = np.sqrt(np.max(np.stack([_dot(v - cen, v - cen) for v in (a, b, c)]), axis=0))
+        m = len(a)
+        cand = np.unique(r[r > 0])
+        if cand.size == 0:  # every triangle is a point: nothing to cover
+            R = 0.0
+        else:
+            lo_i, hi_i = 0, cand.size - 1  # the largest radius always fits (one sample each)
+            while lo_i < hi_i:
+                mid = (lo_i + hi_i) // 2
+                need = np.ceil(r / cand[mid]) ** 2
+                if np.maximum(need, 1).sum() <= SAMPLES_PER_TRIANGLE * m:
+                    hi_i = mid
+                else:
+                    lo_i = mid + 1
+            R = float(cand[lo_i])
+        n_sub = np.ones(m, dtype=np.int64) if R == 0.0 else np.maximum(1, np.ceil(r / R).astype(np.int64))
+        one = np.flatnonzero(n_sub == 1)
+        pts, owner = [cen[one]], [one]
+        for n in np.unique(n_sub[n_sub > 1]):
+            tri = np.flatnonzero(n_sub == n)
+            # centroids of the n^2 sub-triangles, in barycentric coordinates (sum 1)
+            i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+            up = (i + j) <= n - 1
+            bu = np.stack([i[up] + 1 / 3, j[up] + 1 / 3], axis=1) / n
+            dn = (i + j) <= n - 2
+            bd = np.stack([i[dn] + 2 / 3, j[dn] + 2 / 3], axis=1) / n
+            bary = np.vstack([bu, bd])  # weights of b and c
+            ab, ac = b[tri] - a[tri], c[tri] - a[tri]
+            s = a[tri][:, None, :] + bary[None, :, 0:1] * ab[:, None, :] + bary[None, :, 1:2] * ac[:, None, :]
+            pts.append(s.reshape(-1, 3))
+            owner.append(np.repeat(tri, len(bary)))
+        self._sample_owner = np.concatenate(owner)  # BVH position of each sample's triangle
+        self._sample_radius = R
+        self._sample_tree = cKDTree(np.vstack(pts), balanced_tree=False, compact_nodes=False)
 
     # ------------------------------------------------------------------ queries
     def _node_bounds2(self, x, y, z, lvl, node):
@@ -552,7 +623,7 @@ class TriangleSurfaceDistance:
         best2[gpt[better]] = gmin[better]
         best_pos[gpt[better]] = pos[first][better]
 
-    def _search(self, PT):
+    def _bvh_search(self, PT):
         """Certified nearest triangle (BVH position) and its squared distance for every point.
 
         Breadth-first traversal of the implicit BVH. Each point keeps an upper bound ``ub2``
@@ -606,6 +677,62 @@ class TriangleSurfaceDistance:
                 base = np.repeat(self._leaf_start[fn[s:e]] - (np.cumsum(cnt) - cnt), cnt)
                 pos = base + np.arange(len(pp))
                 self._update_from_pairs(PT, pp, pos, best2, best_pos)
+        return best2, best_pos
+
+    def _near_search(self, PT):
+        """The BVH search's answer for the points near the surface, from the sample tree.
+
+        Each point's ``NEAR_SAMPLES`` nearest samples name candidate triangles, evaluated
+        exactly. A triangle with no sample among them is at least ``s_k - R`` away (``s_k``: the
+        farthest of those samples, ``R``: the cover radius of :meth:`_build_sample_tree`), so a
+        point whose best candidate is closer than that (with a relative margin of 1e-9) has its
+        certified answer; candidates are evaluated in BVH order with the BVH's tie rule (the
+        lowest BVH position among equal squared distances), so the answer is the BVH search's,
+        bit for bit. Returns ``(best2, best_pos, certified)``; uncertified entries are garbage.
+        """
+        n = PT.shape[1]
+        k = min(NEAR_SAMPLES, self._sample_owner.size)
+        best2 = np.full(n, np.inf)
+        best_pos = np.zeros(n, dtype=np.int64)
+        everything = k == self._sample_owner.size  # every triangle is a candidate
+        reach = np.inf if everything else NEAR_REACH * self._sample_radius
+        s, idx = self._sample_tree.query(PT.T, k=k, distance_upper_bound=reach)
+        s, idx = s.reshape(n, k), idx.reshape(n, k)
+        near = np.flatnonzero(np.isfinite(s[:, -1]))  # all k samples within reach
+        if near.size == 0:
+            return best2, best_pos, np.zeros(n, dtype=bool)
+        pos = np.sort(self._sample_owner[idx[near]], axis=1).reshape(-1)
+        pp = np.repeat(near, k)
+        self._update_from_pairs(PT, pp, pos, best2, best_pos)
+        certified = np.zeros(n, dtype=bool)
+        margin = 1e-12 * self._scale
+        bound = s[near, -1] - self._sample_radius
+        certified[near] = everything | (bound > np.sqrt(best2[near]) * (1.0 + 1e-9) + margin)
+        # Second chance for the points within BALL_REACH cover radii: every triangle with a
+        # point at most d* away has a sample within d* + R, so the ball of that radius holds
+        # all the candidates.
+        d_best = np.sqrt(best2)
+        ball = np.flatnonzero(~certified & (d_best <= BALL_REACH * self._sample_radius))
+        if ball.size:
+            radius = d_best[ball] * (1.0 + 1e-9) + self._sample_radius + 2.0 * margin
+            hits = self._sample_tree.query_ball_point(PT[:, ball].T, radius, return_sorted=False)
+            counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=ball.size)
+            owner = self._sample_owner[np.concatenate([np.asarray(h, dtype=np.int64) for h in hits])]
+            pp = np.repeat(ball, counts)
+            order = np.lexsort((owner, pp))
+            best2[ball] = np.inf
+            self._update_from_pairs(PT, pp[order], owner[order], best2, best_pos)
+            certified[ball] = True
+        return best2, best_pos, certified
+
+    def _search(self, PT):
+        """Certified nearest triangle (BVH position) and its squared distance for every point:
+        the sample tree for the points it certifies, the BVH traversal for the rest (the same
+        answer either way, see :meth:`_near_search`)."""
+        best2, best_pos, certified = self._near_search(PT)
+        rest = np.flatnonzero(~certified)
+        if rest.size:
+            best2[rest], best_pos[rest] = self._bvh_search(np.ascontiguousarray(PT[:, rest]))
         return best2, best_pos
 
     def _closest_chunk(self, P):

@@ -430,3 +430,63 @@ def test_bunny_magnitude_equals_brute_force(bunny):
     )
     dist = sd.closest_points(p)[0]
     assert np.allclose(dist, brute_force_distance(v, f, p), rtol=1e-12, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- sample-tree path
+def _uneven_surface():
+    """A closed box with one finely split face, long slivers and a zero-area triangle."""
+    v, f = samples.box((4.0, 1.0, 1.0), subdivisions=(12, 1, 1))
+    a, b, c = f[0]
+    v = np.concatenate([v, 0.5 * (v[b] + v[c])[None]])
+    mi = len(v) - 1
+    f = np.concatenate([f[1:], [[a, b, mi], [a, mi, c], [c, mi, b]]])
+    return v, f
+
+
+def _near_and_far_points(v, f, n):
+    tri = f[RNG.integers(0, len(f), n)]
+    w = RNG.dirichlet([1.0, 1.0, 1.0], n)
+    on = (v[tri] * w[:, :, None]).sum(axis=1)
+    size = np.linalg.norm(v.max(0) - v.min(0))
+    return on + RNG.normal(size=on.shape) * size * RNG.choice([0.0, 1e-5, 1e-3, 1e-2, 0.1, 1.0], size=(n, 1))
+
+
+@pytest.mark.parametrize("shape", ["uneven", "blob", "bunny"])
+def test_sample_tree_gives_the_bvh_answer_bit_for_bit(shape, surfaces_dir):
+    if shape == "uneven":
+        v, f = _uneven_surface()
+    elif shape == "blob":
+        v, f = samples.blob(1.0, 0.25, 3)
+    else:
+        v, f = load_raw(surfaces_dir / "bunny_tri.raw")
+    sd = TriangleSurfaceDistance(v, f)
+    PT = np.ascontiguousarray(_near_and_far_points(v, f, 6000).T)
+    best2, best_pos, certified = sd._near_search(PT)
+    ref2, ref_pos = sd._bvh_search(PT)
+    assert certified.mean() > 0.4  # the fast path answers most near points
+    assert np.array_equal(best2[certified], ref2[certified])
+    assert np.array_equal(best_pos[certified], ref_pos[certified])
+    got2, got_pos = sd._search(PT)
+    assert np.array_equal(got2, ref2) and np.array_equal(got_pos, ref_pos)
+
+
+def test_sample_tree_covers_every_triangle():
+    """Every point of every triangle lies within the cover radius of a sample of its own
+    triangle (the bound the fast path's certificate rests on), large triangles included."""
+    v, f = _uneven_surface()
+    sd = TriangleSurfaceDistance(v, f)
+    assert np.unique(sd._sample_owner).size == len(f)
+    assert sd._sample_owner.size <= distance.SAMPLES_PER_TRIANGLE * len(f)
+    assert sd._sample_owner.size > len(f)  # the long triangles were split
+    pos = np.repeat(np.arange(len(f)), 200)
+    w = RNG.dirichlet([1.0, 1.0, 1.0], pos.size)
+    corners = np.stack([sd._a[pos], sd._b[pos], sd._c[pos]], axis=1)
+    w[::7] = np.eye(3)[RNG.integers(0, 3, w[::7].shape[0])]  # the corners themselves
+    p = (corners * w[:, :, None]).sum(axis=1)
+    data = sd._sample_tree.data
+    gap = np.full(pos.size, np.inf)
+    for t in range(len(f)):
+        mine = data[sd._sample_owner == t]
+        rows = pos == t
+        gap[rows] = np.linalg.norm(p[rows][:, None, :] - mine[None], axis=2).min(axis=1)
+    assert gap.max() <= sd._sample_radius * (1 + 1e-12)
