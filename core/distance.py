@@ -35,8 +35,8 @@ the triangles, dense enough that every point of a triangle is within a cover rad
 its own samples (large triangles are cut into similar sub-triangles). The triangles of a
 point's nearest samples are evaluated exactly; a triangle without a sample among them is at
 least ``s_k - R`` away (``s_k`` the farthest of those samples), which certifies the best
-candidate when it is closer; a point within 2R that is not certified so gets every triangle
-with a sample within ``d* + R`` (a ball query). Ties go to the lowest BVH position, as in the
+candidate when it is closer (points within R/2 that are not certified so get a second
+query with 3x the samples). Ties go to the lowest BVH position, as in the
 traversal. The rest (far points) use the BVH. Measured on the bunny: 128 near points in 2.6 ms
 instead of 5.9-8.7 ms (the traversal's 14 levels of numpy calls dominate small batches); the
 bunny at the authors' count ran in 90 s instead of 102 s with the identical mesh.
@@ -85,11 +85,11 @@ EVAL_BUDGET = 1 << 15
 # (point, triangle) pairs per step of the O(n*m) winding number.
 WINDING_BUDGET = 1 << 16
 #: nearest surface samples asked of the sample tree per query point (see ``_near_search``)
-NEAR_SAMPLES = 24
+NEAR_SAMPLES = 12
 #: the sample tree looks no farther than this many cover radii (farther points: BVH search)
-NEAR_REACH = 6.0
-#: points whose best candidate is within this many cover radii get an exact ball query
-BALL_REACH = 2.0
+NEAR_REACH = 3.0
+#: uncertified points closer than this many cover radii ask for 3x the samples
+SECOND_REACH = 0.5
 #: the sample tree holds at most this many samples per triangle on average
 SAMPLES_PER_TRIANGLE = 4
 # Triangle shape classes, by q = |ab x ac|^2 / (longest edge)^4 = (2 area / l_max^2)^2:
@@ -708,36 +708,41 @@ class TriangleSurfaceDistance:
         margin = 1e-12 * self._scale
         bound = s[near, -1] - self._sample_radius
         certified[near] = everything | (bound > np.sqrt(best2[near]) * (1.0 + 1e-9) + margin)
-        # Second chance for the points within BALL_REACH cover radii: every triangle with a
-        # point at most d* away has a sample within d* + R, so the ball of that radius holds
-        # all the candidates.
-        d_best = np.sqrt(best2)
-        ball = np.flatnonzero(~certified & (d_best <= BALL_REACH * self._sample_radius))
-        if ball.size:
-            radius = d_best[ball] * (1.0 + 1e-9) + self._sample_radius + 2.0 * margin
-            hits = self._sample_tree.query_ball_point(PT[:, ball].T, radius, return_sorted=False)
-            counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=ball.size)
-            owner = self._sample_owner[np.concatenate([np.asarray(h, dtype=np.int64) for h in hits])]
-            pp = np.repeat(ball, counts)
-            order = np.lexsort((owner, pp))
-            best2[ball] = np.inf
-            self._update_from_pairs(PT, pp[order], owner[order], best2, best_pos)
-            certified[ball] = True
+        # A second chance with 3x the samples for the points closer than SECOND_REACH cover
+        # radii (on unevenly split surfaces the first k samples may all lie within R).
+        second = np.flatnonzero(~certified & (best2 <= (SECOND_REACH * self._sample_radius) ** 2))
+        k2 = 3 * k
+        if second.size and k2 <= self._sample_owner.size:
+            s2, idx2 = self._sample_tree.query(PT[:, second].T, k=k2, distance_upper_bound=reach)
+            s2, idx2 = s2.reshape(-1, k2), idx2.reshape(-1, k2)
+            full = np.isfinite(s2[:, -1])
+            second, s2, idx2 = second[full], s2[full], idx2[full]
+            b2 = np.full(n, np.inf)
+            p2 = np.zeros(n, dtype=np.int64)
+            pos2 = np.sort(self._sample_owner[idx2], axis=1).reshape(-1)
+            self._update_from_pairs(PT, np.repeat(second, k2), pos2, b2, p2)
+            ok = s2[:, -1] - self._sample_radius > np.sqrt(b2[second]) * (1.0 + 1e-9) + margin
+            done = second[ok]
+            best2[done], best_pos[done], certified[done] = b2[done], p2[done], True
         return best2, best_pos, certified
 
-    def _search(self, PT):
+    def _search(self, PT, near=True):
         """Certified nearest triangle (BVH position) and its squared distance for every point:
-        the sample tree for the points it certifies, the BVH traversal for the rest (the same
-        answer either way, see :meth:`_near_search`)."""
-        best2, best_pos, certified = self._near_search(PT)
+        with ``near``, the sample tree for the points it certifies, the BVH traversal for the
+        rest (the same answer either way, see :meth:`_near_search`)."""
+        n = PT.shape[1]
+        if near:
+            best2, best_pos, certified = self._near_search(PT)
+        else:
+            best2, best_pos, certified = np.empty(n), np.empty(n, dtype=np.int64), np.zeros(n, dtype=bool)
         rest = np.flatnonzero(~certified)
         if rest.size:
             best2[rest], best_pos[rest] = self._bvh_search(np.ascontiguousarray(PT[:, rest]))
         return best2, best_pos
 
-    def _closest_chunk(self, P):
+    def _closest_chunk(self, P, near=True):
         PT = np.ascontiguousarray(P.T)
-        _, best_pos = self._search(PT)
+        _, best_pos = self._search(PT, near)
         t = np.take(self._T, best_pos, axis=1)
         d2, srel, feat = _kernel(PT[0], PT[1], PT[2], t, want_feature=True)
         s = _closest_from_rel(t, srel, feat, self._b[best_pos], self._c[best_pos])
@@ -753,10 +758,12 @@ class TriangleSurfaceDistance:
             raise ValueError("points must be finite")
         return p
 
-    def closest_points(self, points):
+    def closest_points(self, points, near=True):
         """Exact closest surface points.
 
-        ``points`` (n, 3) float, model units. Returns ``(distance (n,) float64 >= 0,
+        ``points`` (n, 3) float, model units. ``near`` (default): try the sample tree first (the
+        same answer, faster for points within a triangle size or so of the surface, about 10%
+        slower for far ones: pass False for query points spread through space). Returns ``(distance (n,) float64 >= 0,
         closest (n, 3) float64, triangle (n,) int64 index into ``triangles``, feature (n,) int8)``
         where ``feature`` locates the closest point on that triangle (``FEATURE_*`` codes).
         On ties any minimiser may be returned.
@@ -770,7 +777,7 @@ class TriangleSurfaceDistance:
 
         def run(s):
             e = min(n, s + self.chunk_size)
-            d, q, pos, f = self._closest_chunk(p[s:e])
+            d, q, pos, f = self._closest_chunk(p[s:e], near)
             dist[s:e], closest[s:e], tri[s:e], feat[s:e] = d, q, self._perm[pos], f
 
         starts = range(0, n, self.chunk_size)
@@ -800,14 +807,15 @@ class TriangleSurfaceDistance:
             out[vv] = self.vertex_normals[self.triangles[tri[vv], f[vv].astype(np.int64) - 4]]
         return out
 
-    def signed_distance(self, points, return_closest=False):
+    def signed_distance(self, points, return_closest=False, near=False):
         """Exact signed distance, POSITIVE INSIDE the material, negative outside (model units).
 
         Returns (n,) float64; with ``return_closest`` returns
-        ``(signed (n,), closest (n, 3), triangle (n,), feature (n,))``.
+        ``(signed (n,), closest (n, 3), triangle (n,), feature (n,))``. ``near``: as in
+        :meth:`closest_points` (off by default: signed distances are mostly asked of grids).
         """
         p = self._as_points(points)
-        dist, closest, tri, feat = self.closest_points(p)
+        dist, closest, tri, feat = self.closest_points(p, near)
         normal = self.pseudo_normals(tri, feat)
         dot = _dot(p - closest, normal)
         signed = np.where(dot < 0.0, dist, -dist)

@@ -794,31 +794,22 @@ class _Optimizer:
         best_obj = np.full(n, np.inf)
         best_x = x0.copy()
         best_sj = sj_hex0.copy()
-        for d, base in dirs:
-            ok = np.any(d != 0, axis=1)
-            if not ok.any():
-                continue
-            for factor in _STEP_FACTORS:
-                cand = self._project(x0 + (base * factor)[:, None] * d, on_s & ok)
-                C = b.with_positions(cand)
-                fs = _q.frame_scaled_jacobians(C.reshape(-1, 3), _local_hexes(b.m))
-                er, hm = _edge_stats(C)
-                jn = self._jn(C, hm) if jn0 is not None else None
-                sjh = fs.min(axis=1)
-                mk = b.vmin(sjh)
-                objk = b.vsum(self._objective(fs, jn, untangle_hex))
-                acc = (ok & np.isfinite(cand).all(axis=1) & b.vall((sjh >= keep) & (er <= er_cap))
-                       & ((mk > m0) | (objk < obj0)))
-                better_q = (mk > best_m) | ((mk == best_m) & (objk < best_obj))
-                better_u = (objk < best_obj) | ((objk == best_obj) & (mk > best_m))
-                take = acc & np.where(untangle_v, better_u, better_q)
-                if take.any():
-                    best_f[take] = (base * factor / h)[take]
-                    best_m[take] = mk[take]
-                    best_obj[take] = objk[take]
-                    best_x[take] = cand[take]
-                    th = take[b.owner]
-                    best_sj[th] = sjh[th]
+        for ok, step, cand, fs, er, jn in self._trials(b, x0, on_s, dirs, jn0 is not None):
+            sjh = fs.min(axis=1)
+            mk = b.vmin(sjh)
+            objk = b.vsum(self._objective(fs, jn, untangle_hex))
+            acc = (ok & np.isfinite(cand).all(axis=1) & b.vall((sjh >= keep) & (er <= er_cap))
+                   & ((mk > m0) | (objk < obj0)))
+            better_q = (mk > best_m) | ((mk == best_m) & (objk < best_obj))
+            better_u = (objk < best_obj) | ((objk == best_obj) & (mk > best_m))
+            take = acc & np.where(untangle_v, better_u, better_q)
+            if take.any():
+                best_f[take] = (step / h)[take]
+                best_m[take] = mk[take]
+                best_obj[take] = objk[take]
+                best_x[take] = cand[take]
+                th = take[b.owner]
+                best_sj[th] = sjh[th]
         moved = best_f >= 0
         if moved.any():
             self.P[verts[moved]] = best_x[moved]
@@ -829,6 +820,37 @@ class _Optimizer:
         new_alpha = np.where(moved, 2.0 * best_f, alpha * _FAIL_SHRINK)
         self.alpha[verts] = np.clip(new_alpha, _ALPHA_MIN, _ALPHA_MAX)
         return int(moved.sum())
+
+    def _trials(self, b, x0, on_s, dirs, want_jn):
+        """The candidate positions of :meth:`ascent_batch`, in its order (direction by direction,
+        step factor by step factor), each as ``(moving mask (n,), step (n,) in input units,
+        positions (n, 3), frame SJs (m, 9), edge ratios (m,), normalised Jacobians (m, 9) or
+        None)``, m the batch's hexes.
+
+        The candidates do not depend on each other, so they are projected and evaluated
+        together, in groups of at most ``_BLOCK * 4`` hexes: the same values as one at a time
+        (every kernel is per point or per hex), with one call of each kernel per group instead
+        of per candidate (a colour class of a few vertices costs mostly the calls).
+        """
+        n = len(x0)
+        tries = []
+        for d, base in dirs:
+            ok = np.any(d != 0, axis=1)
+            if ok.any():
+                tries += [(ok, base * factor, x0 + (base * factor)[:, None] * d) for factor in _STEP_FACTORS]
+        group = max(1, (4 * _BLOCK) // max(b.m, 1))
+        for g in range(0, len(tries), group):
+            part = tries[g:g + group]
+            k = len(part)
+            cand = self._project(np.concatenate([x for _, _, x in part]),
+                                 np.concatenate([on_s & ok for ok, _, _ in part]))
+            C = np.concatenate([b.with_positions(cand[i * n:(i + 1) * n]) for i in range(k)])
+            fs = _q.frame_scaled_jacobians(C.reshape(-1, 3), _local_hexes(len(C)))
+            er, hm = _edge_stats(C)
+            jn = self._jn(C, hm) if want_jn else None
+            for i, (ok, step, _) in enumerate(part):
+                h = slice(i * b.m, (i + 1) * b.m)
+                yield ok, step, cand[i * n:(i + 1) * n], fs[h], er[h], None if jn is None else jn[h]
 
     def _jn(self, C, hmean):
         """Frame Jacobians ``(m, 9)`` divided by ``(h * [4 for the centre])^3``; -1 if undefined."""

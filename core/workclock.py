@@ -45,11 +45,16 @@ import numpy as np
 #: steps: sphereInShell 0.629 -> 0.615); the linear law is within 25% of the LP time on the
 #: four recorded runs, and their total work within 6% of their wall time. The same
 #: bunny run took 33 s and 46 s of wall time on two occasions: the machine's own speed varies
-#: that much, the work clock does not.
+#: that much, the work clock does not. Re-fitted for "project" after the closest-point fast
+#: path (:mod:`.distance`, sample tree) and the batched vertex-move trials: the same bunny
+#: optimisation recorded with the old and the new code on one machine (same calls, same
+#: mesh): the projections took 0.26x the time; the new fit, scaled by the old charge / old
+#: recorded time of that machine, was (3.1e-3, 1.3e-5) -> (1.1e-3, 6.3e-6). The other kinds'
+#: per-call and per-hex fits were unchanged (within the machine's 10% drift).
 COSTS = {
     "hexes": (3.9e-4, 8.2e-7),  # a quality kernel (SJ, frames, edges, gradients), per hex
     "energy": (1.9e-4, 4.1e-6),  # the energy (+ gradient) kernels, per hex
-    "project": (3.1e-3, 1.3e-5),  # closest surface points, per point
+    "project": (1.1e-3, 6.3e-6),  # closest surface points, per point (re-fitted, see above)
     "lp": (5.0e-3, 1.4e-7),  # one polish iteration, per LP non-zero x iteration
 }
 #: the wall-clock guard: a run ends once this many times its budget (+ slack) has passed

@@ -467,6 +467,7 @@ def test_sample_tree_gives_the_bvh_answer_bit_for_bit(shape, surfaces_dir):
     assert np.array_equal(best2[certified], ref2[certified])
     assert np.array_equal(best_pos[certified], ref_pos[certified])
     got2, got_pos = sd._search(PT)
+    assert np.array_equal(sd.signed_distance(PT.T), sd.signed_distance(PT.T, near=True))
     assert np.array_equal(got2, ref2) and np.array_equal(got_pos, ref_pos)
 
 
