@@ -691,40 +691,43 @@ class TriangleSurfaceDistance:
         bit for bit. Returns ``(best2, best_pos, certified)``; uncertified entries are garbage.
         """
         n = PT.shape[1]
-        k = min(NEAR_SAMPLES, self._sample_owner.size)
         best2 = np.full(n, np.inf)
         best_pos = np.zeros(n, dtype=np.int64)
-        everything = k == self._sample_owner.size  # every triangle is a candidate
-        reach = np.inf if everything else NEAR_REACH * self._sample_radius
-        s, idx = self._sample_tree.query(PT.T, k=k, distance_upper_bound=reach)
-        s, idx = s.reshape(n, k), idx.reshape(n, k)
-        near = np.flatnonzero(np.isfinite(s[:, -1]))  # all k samples within reach
-        if near.size == 0:
-            return best2, best_pos, np.zeros(n, dtype=bool)
-        pos = np.sort(self._sample_owner[idx[near]], axis=1).reshape(-1)
-        pp = np.repeat(near, k)
-        self._update_from_pairs(PT, pp, pos, best2, best_pos)
         certified = np.zeros(n, dtype=bool)
-        margin = 1e-12 * self._scale
-        bound = s[near, -1] - self._sample_radius
-        certified[near] = everything | (bound > np.sqrt(best2[near]) * (1.0 + 1e-9) + margin)
+        k = min(NEAR_SAMPLES, self._sample_owner.size)
+        reach = np.inf if k == self._sample_owner.size else NEAR_REACH * self._sample_radius
+        pts, b2, pos, ok = self._from_samples(PT, np.arange(n), k, reach)
+        best2[pts], best_pos[pts], certified[pts] = b2, pos, ok
         # A second chance with 3x the samples for the points closer than SECOND_REACH cover
         # radii (on unevenly split surfaces the first k samples may all lie within R).
         second = np.flatnonzero(~certified & (best2 <= (SECOND_REACH * self._sample_radius) ** 2))
-        k2 = 3 * k
-        if second.size and k2 <= self._sample_owner.size:
-            s2, idx2 = self._sample_tree.query(PT[:, second].T, k=k2, distance_upper_bound=reach)
-            s2, idx2 = s2.reshape(-1, k2), idx2.reshape(-1, k2)
-            full = np.isfinite(s2[:, -1])
-            second, s2, idx2 = second[full], s2[full], idx2[full]
-            b2 = np.full(n, np.inf)
-            p2 = np.zeros(n, dtype=np.int64)
-            pos2 = np.sort(self._sample_owner[idx2], axis=1).reshape(-1)
-            self._update_from_pairs(PT, np.repeat(second, k2), pos2, b2, p2)
-            ok = s2[:, -1] - self._sample_radius > np.sqrt(b2[second]) * (1.0 + 1e-9) + margin
-            done = second[ok]
-            best2[done], best_pos[done], certified[done] = b2[done], p2[done], True
+        if second.size and 3 * k <= self._sample_owner.size:
+            pts, b2, pos, ok = self._from_samples(PT, second, 3 * k, reach)
+            done = pts[ok]
+            best2[done], best_pos[done], certified[done] = b2[ok], pos[ok], True
         return best2, best_pos, certified
+
+    def _from_samples(self, PT, which, k, reach):
+        """The best of the triangles of the ``k`` nearest samples, for the points ``which``
+        whose ``k`` nearest samples all lie within ``reach``, and whether it is certified (see
+        :meth:`_near_search`). Returns ``(points, best2, best_pos, certified)`` for those points.
+        """
+        s, idx = self._sample_tree.query(PT[:, which].T, k=k, distance_upper_bound=reach)
+        s, idx = s.reshape(-1, k), idx.reshape(-1, k)
+        full = np.isfinite(s[:, -1])
+        which, s, idx = which[full], s[full], idx[full]
+        m = which.size
+        best2 = np.full(m, np.inf)
+        best_pos = np.zeros(m, dtype=np.int64)
+        if m:
+            pos = np.sort(self._sample_owner[idx], axis=1).reshape(-1)  # BVH order: the tie rule
+            self._update_from_pairs(np.ascontiguousarray(PT[:, which]), np.repeat(np.arange(m), k), pos,
+                                    best2, best_pos)
+        if k == self._sample_owner.size:  # every triangle was a candidate
+            return which, best2, best_pos, np.ones(m, dtype=bool)
+        bound = s[:, -1] - self._sample_radius
+        certified = bound > np.sqrt(best2) * (1.0 + 1e-9) + 1e-12 * self._scale
+        return which, best2, best_pos, certified
 
     def _search(self, PT, near=True):
         """Certified nearest triangle (BVH position) and its squared distance for every point:
