@@ -174,6 +174,8 @@ _UNTANGLE_ER_FACTOR = 4.0  # edge-ratio cap while untangling, times max_edge_rat
 _ER_ACTIVE = 4.0  # hexes with a larger edge ratio join the global quality region
 #: Hexes per block in the kernels (bounds temporaries to ~20 MB).
 _BLOCK = 4096
+#: the vertex-move trials of a colour class are evaluated together up to this many hexes
+_TRIAL_GROUP_HEXES = 4 * _BLOCK
 #: Normalisation of the raw frame Jacobians: the centre frame's axes are sums of 4 edges.
 _FRAME_SCALE = np.array([64.0] + [1.0] * 8)
 #: ``(8, 9, 3)``: weight of node n in vector k of frame f (chain rule of the gradients).
@@ -828,7 +830,7 @@ class _Optimizer:
         None)``, m the batch's hexes.
 
         The candidates do not depend on each other, so they are projected and evaluated
-        together, in groups of at most ``_BLOCK * 4`` hexes: the same values as one at a time
+        together, in groups of at most ``_TRIAL_GROUP_HEXES`` hexes: the same values as one at a time
         (every kernel is per point or per hex), with one call of each kernel per group instead
         of per candidate (a colour class of a few vertices costs mostly the calls).
         """
@@ -838,7 +840,7 @@ class _Optimizer:
             ok = np.any(d != 0, axis=1)
             if ok.any():
                 tries += [(ok, base * factor, x0 + (base * factor)[:, None] * d) for factor in _STEP_FACTORS]
-        group = max(1, (4 * _BLOCK) // max(b.m, 1))
+        group = max(1, _TRIAL_GROUP_HEXES // max(b.m, 1))
         for g in range(0, len(tries), group):
             part = tries[g:g + group]
             k = len(part)

@@ -278,6 +278,23 @@ def test_runs_are_deterministic():
     assert ra["history"] == rb["history"] and ra["counts"] == rb["counts"]
 
 
+def test_grouped_vertex_trials_give_the_one_at_a_time_result(monkeypatch):
+    """The trials of a colour class are projected and evaluated in groups: the mesh, the
+    history and the move counts equal those of one trial per kernel call (only the work
+    charged differs, so the budget must not bind)."""
+    from core import optimize as opt_mod
+
+    points, hexes, surface, _ = pillowed_sphere(10)
+    opts = OptimizeOptions(target_sj=0.8, max_sweeps=6, seed=7, time_budget=1e6)
+    a, ra = optimize_mesh(points, hexes, surface, sphere_project(1.0), opts)
+    monkeypatch.setattr(opt_mod, "_TRIAL_GROUP_HEXES", 1)
+    b, rb = optimize_mesh(points, hexes, surface, sphere_project(1.0), opts)
+    assert ra["counts"]["vertex_moves"] > 0
+    assert np.array_equal(a, b)
+    assert ra["history"] == rb["history"] and ra["counts"] == rb["counts"]
+    assert ra["work_seconds_by_kind"]["project"] < rb["work_seconds_by_kind"]["project"]
+
+
 def test_a_run_ended_by_its_budget_is_the_same_on_a_slower_machine():
     """The budget is counted work (core.workclock): a projection 20x slower (a busy machine)
     makes the run longer in wall time, not shorter in steps."""
