@@ -37,12 +37,14 @@ point's nearest samples are evaluated exactly; a triangle without a sample among
 least ``s_k - R`` away (``s_k`` the farthest of those samples), which certifies the best
 candidate when it is closer (points within R/2 that are not certified so get a second
 query with 3x the samples). Ties go to the lowest BVH position, as in the
-traversal. The rest (far points) use the BVH. Measured on the bunny: 128 near points in 2.6 ms
-instead of 5.9-8.7 ms (the traversal's 14 levels of numpy calls dominate small batches); the
-bunny at the authors' count ran in 90 s instead of 102 s with the identical mesh.
-Work and memory are
-bounded by processing the queries in chunks (run in parallel threads; numpy releases the GIL)
-and by splitting the traversal front when it grows beyond a fixed number of pairs.
+traversal. The rest (far points) use the BVH. Measured on bunny, wrench and kitten: 128 near
+points in 1.4-2.3 ms instead of 5-8.7 ms (the traversal's 14 levels of numpy calls dominate
+small batches), 8,192 in ~100 ms instead of ~300 ms; for points a cell or more away the tree
+adds 10-25%, so :meth:`TriangleSurfaceDistance.signed_distance` (grids) skips it by default.
+
+Work and memory are bounded by processing the queries in chunks (run in parallel threads;
+numpy releases the GIL) and by splitting the traversal front when it grows beyond a fixed
+number of pairs.
 
 Points closer to the surface than about 1e-12 times the model size may get either sign (their
 signed distance is then at rounding level anyway); points exactly on the surface get 0.
