@@ -406,7 +406,7 @@ def _sj_and_grad_cm(a, b, c, edge_sq_max, want_grad=True):
 
 def _edges_cm(P):
     """Edge vectors ``(3, 12, m)`` (VTK edge order) and squared lengths ``(12, m)``."""
-    ev = P[:, _q.HEX_EDGES[:, 1]] - P[:, _q.HEX_EDGES[:, 0]]
+    ev = np.take(P, _q.HEX_EDGES[:, 1], axis=1) - np.take(P, _q.HEX_EDGES[:, 0], axis=1)
     return ev, (ev * ev).sum(axis=0)
 
 
