@@ -350,6 +350,9 @@ _CENTRE_PLUS = [np.flatnonzero(_CW[k] > 0) for k in range(3)]
 _CENTRE_MINUS = [np.flatnonzero(_CW[k] < 0) for k in range(3)]
 # the 12 edges in 3 groups of 4 whose start nodes and end nodes are distinct within a group
 _EDGE_GROUPS = [np.arange(0, 4), np.arange(4, 8), np.arange(8, 12)]
+#: inverse permutations of the columns of _CF: node n is the origin of corner frame
+#: _CF_INV[n, 0], the a-end of corner frame _CF_INV[n, 1], ...
+_CF_INV = np.argsort(_CF, axis=0)
 
 
 def _cm(C):
@@ -368,8 +371,8 @@ def _frame_vectors_cm(P):
     vec = []
     for k in range(3):
         out = np.empty((3, 9, m))
-        out[:, 0] = P[:, _CENTRE_PLUS[k]].sum(axis=1) - P[:, _CENTRE_MINUS[k]].sum(axis=1)
-        out[:, 1:] = P[:, _CF[:, 1 + k]] - P[:, _CF[:, 0]]
+        out[:, 0] = np.take(P, _CENTRE_PLUS[k], axis=1).sum(axis=1) - np.take(P, _CENTRE_MINUS[k], axis=1).sum(axis=1)
+        np.subtract(np.take(P, _CF[:, 1 + k], axis=1), np.take(P, _CF[:, 0], axis=1), out=out[:, 1:])
         vec.append(out)
     return vec
 
@@ -379,8 +382,10 @@ def _frame_vector_gradients_to_nodes(Ga, Gb, Gc):
     g = np.zeros((3, 8, Ga.shape[2]))
     for k, G in enumerate((Ga, Gb, Gc)):
         g += _CW[k][None, :, None] * G[:, 0:1]
-        g[:, _CF[:, 1 + k]] += G[:, 1:]  # each column of _CF is a permutation: no repeats
-        g[:, _CF[:, 0]] -= G[:, 1:]
+        # each column of _CF is a permutation: g[:, _CF[j, c]] += G[:, 1 + j] is a gather by
+        # the inverse permutation (the same additions, no scatter)
+        g += np.take(G, 1 + _CF_INV[:, 1 + k], axis=1)
+        g -= np.take(G, 1 + _CF_INV[:, 0], axis=1)
     return g
 
 
