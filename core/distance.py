@@ -112,6 +112,13 @@ _T_ROWS = 14
 _KIND_REGULAR, _KIND_SLIVER, _KIND_DEGENERATE = 0, 1, 2
 
 
+def _run_starts(x):
+    """Indices where a run of equal values of the 1-D array ``x`` (non-empty) starts
+    (``np.concatenate``, not ``np.r_``: the traversal calls this per level, ``np.r_`` costs
+    ~50 us a call)."""
+    return np.flatnonzero(np.concatenate(([True], x[1:] != x[:-1])))
+
+
 def _triangle_table(a, b, c):
     """Packed rows (14, m): a, b - a, c - a, |ab|^2, ab.ac, |ac|^2, |ab x ac|^2, shape class."""
     ab = b - a
@@ -614,12 +621,12 @@ class TriangleSurfaceDistance:
         d2 = _kernel(x, y, z, t)
         # Zero-area triangles lose (near-)ties: their edge pseudo-normals see only one side.
         d2 = np.where(t[_T_KIND] == _KIND_DEGENERATE, d2 * (1.0 + 1e-12) + self._tiny, d2)
-        starts = np.flatnonzero(np.r_[True, pp[1:] != pp[:-1]])
+        starts = _run_starts(pp)
         gmin = np.minimum.reduceat(d2, starts)
-        sizes = np.diff(np.r_[starts, len(pp)])
+        sizes = np.diff(starts, append=len(pp))
         is_min = np.flatnonzero(d2 == np.repeat(gmin, sizes))
         gid = np.repeat(np.arange(len(starts)), sizes)[is_min]
-        first = is_min[np.r_[True, gid[1:] != gid[:-1]]]
+        first = is_min[_run_starts(gid)]
         gpt = pp[starts]
         better = gmin < best2[gpt]
         best2[gpt[better]] = gmin[better]
@@ -656,7 +663,7 @@ class TriangleSurfaceDistance:
                 fn[1::2] += 1
                 x, y, z = np.take(PT, fp, axis=1)
                 lb2, u2 = self._node_bounds2(x, y, z, lvl, fn)
-                starts = np.flatnonzero(np.r_[True, fp[1:] != fp[:-1]])
+                starts = _run_starts(fp)
                 gpt = fp[starts]
                 ub2[gpt] = np.minimum(ub2[gpt], np.minimum.reduceat(u2, starts))
                 keep = lb2 <= slack * ub2[fp] + tiny
