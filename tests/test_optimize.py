@@ -296,21 +296,26 @@ def test_grouped_vertex_trials_give_the_one_at_a_time_result(monkeypatch):
 
 
 def test_a_run_ended_by_its_budget_is_the_same_on_a_slower_machine():
-    """The budget is counted work (core.workclock): a projection 20x slower (a busy machine)
-    makes the run longer in wall time, not shorter in steps."""
+    """The budget is counted work (core.workclock): a projection made much slower (a busy
+    machine) makes the run longer in wall time, not shorter in steps. The sleeps alone exceed
+    the budget, so a wall-clock budget would have ended the slow run early."""
     points, hexes, surface, _ = pillowed_sphere(10)
     opts = OptimizeOptions(target_sj=0.99, seed=3, time_budget=1.0, patience=50, max_sweeps=1000)
     fast = sphere_project(1.0)
+    delay = 0.02
+    calls = []
 
     def slow(x):
-        time.sleep(0.002)
+        calls.append(len(x))
+        time.sleep(delay)
         return fast(x)
 
     a, ra = optimize_mesh(points, hexes, surface, fast, opts)
     b, rb = optimize_mesh(points, hexes, surface, slow, opts)
+    assert len(calls) * delay > opts.time_budget  # the slow-down is larger than the budget
     assert ra["stop_reason"] == rb["stop_reason"] == STOP_TIME
     assert np.array_equal(a, b) and ra["history"] == rb["history"] and ra["seconds"] == rb["seconds"]
-    assert rb["wall_seconds"] > ra["wall_seconds"] and not ra["wall_guard"] and not rb["wall_guard"]
+    assert rb["wall_seconds"] >= len(calls) * delay and not ra["wall_guard"] and not rb["wall_guard"]
     assert 1.0 <= ra["seconds"] < 2.0  # work seconds: stops at the first poll past the budget
     assert ra["polish"]["iterations"] >= 2 and ra["polish"] == {**rb["polish"], "seconds": ra["polish"]["seconds"]}
 
