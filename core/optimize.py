@@ -371,7 +371,8 @@ def _frame_vectors_cm(P):
     vec = []
     for k in range(3):
         out = np.empty((3, 9, m))
-        out[:, 0] = np.take(P, _CENTRE_PLUS[k], axis=1).sum(axis=1) - np.take(P, _CENTRE_MINUS[k], axis=1).sum(axis=1)
+        plus, minus = np.take(P, _CENTRE_PLUS[k], axis=1), np.take(P, _CENTRE_MINUS[k], axis=1)
+        out[:, 0] = plus.sum(axis=1) - minus.sum(axis=1)
         np.subtract(np.take(P, _CF[:, 1 + k], axis=1), np.take(P, _CF[:, 0], axis=1), out=out[:, 1:])
         vec.append(out)
     return vec
@@ -835,9 +836,9 @@ class _Optimizer:
         None)``, m the batch's hexes.
 
         The candidates do not depend on each other, so they are projected and evaluated
-        together, in groups of at most ``_TRIAL_GROUP_HEXES`` hexes: the same values as one at a time
-        (every kernel is per point or per hex), with one call of each kernel per group instead
-        of per candidate (a colour class of a few vertices costs mostly the calls).
+        together, in groups of at most ``_TRIAL_GROUP_HEXES`` hexes: the same values as one at
+        a time (every kernel is per point or per hex), with one call of each kernel per group
+        instead of per candidate (a colour class of a few vertices costs mostly the calls).
         """
         n = len(x0)
         tries = []
