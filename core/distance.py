@@ -721,17 +721,17 @@ class TriangleSurfaceDistance:
         whose ``k`` nearest samples all lie within ``reach``, and whether it is certified (see
         :meth:`_near_search`). Returns ``(points, best2, best_pos, certified)`` for those points.
         """
-        s, idx = self._sample_tree.query(PT[:, which].T, k=k, distance_upper_bound=reach)
+        sub = PT[:, which]
+        s, idx = self._sample_tree.query(sub.T, k=k, distance_upper_bound=reach)
         s, idx = s.reshape(-1, k), idx.reshape(-1, k)
         full = np.isfinite(s[:, -1])
-        which, s, idx = which[full], s[full], idx[full]
+        which, sub, s, idx = which[full], sub[:, full], s[full], idx[full]
         m = which.size
         best2 = np.full(m, np.inf)
         best_pos = np.zeros(m, dtype=np.int64)
         if m:
             pos = np.sort(self._sample_owner[idx], axis=1).reshape(-1)  # BVH order: the tie rule
-            self._update_from_pairs(np.ascontiguousarray(PT[:, which]), np.repeat(np.arange(m), k), pos,
-                                    best2, best_pos)
+            self._update_from_pairs(np.ascontiguousarray(sub), np.repeat(np.arange(m), k), pos, best2, best_pos)
         if k == self._sample_owner.size:  # every triangle was a candidate
             return which, best2, best_pos, np.ones(m, dtype=bool)
         bound = s[:, -1] - self._sample_radius
@@ -742,11 +742,9 @@ class TriangleSurfaceDistance:
         """Certified nearest triangle (BVH position) and its squared distance for every point:
         with ``near``, the sample tree for the points it certifies, the BVH traversal for the
         rest (the same answer either way, see :meth:`_near_search`)."""
-        n = PT.shape[1]
-        if near:
-            best2, best_pos, certified = self._near_search(PT)
-        else:
-            best2, best_pos, certified = np.empty(n), np.empty(n, dtype=np.int64), np.zeros(n, dtype=bool)
+        if not near:
+            return self._bvh_search(PT)
+        best2, best_pos, certified = self._near_search(PT)
         rest = np.flatnonzero(~certified)
         if rest.size:
             best2[rest], best_pos[rest] = self._bvh_search(np.ascontiguousarray(PT[:, rest]))
@@ -775,9 +773,9 @@ class TriangleSurfaceDistance:
 
         ``points`` (n, 3) float, model units. ``near`` (default): try the sample tree first (the
         same answer, faster for points within a triangle size or so of the surface, about 10%
-        slower for far ones: pass False for query points spread through space). Returns ``(distance (n,) float64 >= 0,
-        closest (n, 3) float64, triangle (n,) int64 index into ``triangles``, feature (n,) int8)``
-        where ``feature`` locates the closest point on that triangle (``FEATURE_*`` codes).
+        slower for far ones: pass False for query points spread through space). Returns
+        ``(distance (n,) float64 >= 0, closest (n, 3) float64, triangle (n,) int64 index into
+        ``triangles``, feature (n,) int8)`` where ``feature`` locates the closest point on that triangle (``FEATURE_*`` codes).
         On ties any minimiser may be returned.
         """
         p = self._as_points(points)
