@@ -29,7 +29,7 @@ All coordinates are in input units. Hex kinds in ``cell_data["kind"]``: the dual
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -37,13 +37,16 @@ from .buffer import add_buffer_layer
 from .cellkeys import sorted_contains
 from .clearing import keep_mask
 from .distance import TriangleSurfaceDistance
+from .dual import Q_PER_GRID, build_dual
 from .errors import SurfaceError
-from .optimize import OptimizeOptions, optimize_mesh
+from .octree import split_leaves
+from .optimize import STOP_HANDED_OVER, OptimizeOptions, optimize_mesh
 from .quality import scaled_jacobian
 from .recut import recut_additions
 from .restriction import restrict
 from .smoothing import relax_outer_layers
 from .solids import solid_of_shell
+from .spot_refinement import coarse_leaves_of_spots, match_points
 from .thickness import cast_rays
 from .topology import hex_components
 from .untangle import untangle_rounds
@@ -51,7 +54,9 @@ from .untangle import untangle_rounds
 KIND_BUFFER = 7
 #: re-cuts of the worst near-surface spot (:mod:`.recut`) after the first optimisation
 MAX_RECUTS = 4
-#: a re-cut runs only while this share of the optimiser's time budget is left
+#: octree refinements at the low spots (:mod:`.spot_refinement`) after the first optimisation
+MAX_REFINEMENTS = 2
+#: a re-cut or refinement runs only while this share of the optimiser's time budget is left
 RECUT_MIN_SHARE = 0.1
 
 
@@ -89,7 +94,9 @@ def largest_component_per_solid(hexes, d, dist: TriangleSurfaceDistance, points,
 
 
 def finish(surface, octree, points, hexes, cell_data, settings, runner, distance=None, index=None):
-    """Run the final stage on the dual mesh (input units); returns ``(points, hexes, cell_data)``.
+    """Run the final stage on the dual mesh (input units) of ``octree``; returns ``(points,
+    hexes, cell_data, octree)``, the octree the mesh was made from (a refinement at the low
+    spots changes it, see :func:`_improve`).
 
     ``distance``/``index``: signed distances at ``points`` and the distance index when a
     previous step (the density search) already computed them.
@@ -97,36 +104,12 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
     dist = index or runner.timed("distance_index", TriangleSurfaceDistance, surface.vertices, surface.triangles)
     d = distance if distance is not None else runner.timed("signed_distance", dist.signed_distance, points)
     kind = cell_data["kind"]
-
-    def clear():
-        return keep_mask(settings.clearing, d, points, hexes, settings.clearance)
-
-    cleared = runner.timed("clearing", clear)
+    cleared = runner.timed("clearing", keep_mask, settings.clearing, d, points, hexes, settings.clearance)
     tri_shell, shell_solid = solid_of_shell(surface.vertices, surface.triangles)
-    context = _Context(surface, points, hexes, kind, d, dist, tri_shell, shell_solid, settings, runner)
-    best = _mesh_from_core(context, cleared, settings.time_budget, runner.timed, "optimise")
-    spent = best.optimisation["seconds"]
-    recuts = []
-    while len(recuts) < MAX_RECUTS and best.sj.min() < settings.quality_target:
-        left = settings.time_budget - spent
-        if left < RECUT_MIN_SHARE * settings.time_budget:
-            break
-        adds = recut_additions(best.sj, best.hexes, best.n_core, best.quad_owner, best.core_dual_index, hexes,
-                               best.core_mask)
-        if adds.size == 0:
-            break
-        core_in = best.core_in.copy()
-        core_in[adds] = True
-        t0 = time.perf_counter()
-        attempt = _mesh_from_core(context, core_in, left, _untimed(runner), "recut", warm=best)
-        runner.seconds["recut"] = round(runner.seconds.get("recut", 0.0) + time.perf_counter() - t0, 4)
-        spent += attempt.optimisation["seconds"]
-        improved = attempt.sj.min() > best.sj.min()
-        recuts.append({"n_added": int(adds.size), "min_sj": float(attempt.sj.min()), "kept": bool(improved),
-                       "optimiser_seconds": attempt.optimisation["seconds"]})
-        if not improved:
-            break
-        best = attempt
+    context = _Context(surface, octree, _grid_q(octree, points), points, hexes, kind, d, dist, tri_shell,
+                       shell_solid, settings, runner)
+    best = _mesh_from_core(context, cleared, settings.time_budget, runner.timed, "optimise", hand_over=MAX_REFINEMENTS > 0)
+    best, attempts = _improve(best, best.optimisation["seconds"])
     runner.extra["final"] = {
         "n_core_hexes": best.n_core,
         "n_buffer_hexes": int(best.hexes.shape[0] - best.n_core),
@@ -136,17 +119,130 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
         "restriction": best.restriction,
         "untangle": best.untangle,
         "optimisation": best.optimisation,
-        "recuts": recuts,
+        "attempts": attempts,
     }
-    return best.points, best.hexes, {"kind": best.kind.astype(np.int32)}
+    return best.points, best.hexes, {"kind": best.kind.astype(np.int32)}, best.context.octree
 
 
-def _untimed(runner):
+def _improve(best, spent):
+    """Octree refinements, re-cuts and a resumed optimisation of the low spots while the
+    quality target is not reached and at least ``RECUT_MIN_SHARE`` of the optimiser budget is
+    left; returns ``(best, attempts)``, one report dict per attempt in the order they ran
+    (``kind``: "refine", "recut" or "resume"; ``min_sj``, ``kept``, ``optimiser_seconds``).
+
+    Each round takes the first applicable of: an octree refinement of the spots that span a
+    level change (:mod:`.spot_refinement`); a re-cut of the worst spot's buffer hexes
+    (:mod:`.recut`); when the best mesh's optimiser handed its budget over for a refinement,
+    that optimisation resumed (warm, same core). An attempt runs warm with the budget left;
+    the better mesh (min SJ) is kept, and a kind of attempt that does not raise the minimum is
+    not tried again (at most ``MAX_REFINEMENTS`` / ``MAX_RECUTS``).
+    """
+    settings, runner = best.context.settings, best.context.runner
+    attempts = []
+
+    def count(kind):
+        return sum(a["kind"] == kind for a in attempts)
+
+    tried_out = set()
+    while best.sj.min() < settings.quality_target:
+        left = settings.time_budget - spent
+        if left < RECUT_MIN_SHARE * settings.time_budget:
+            break
+        step = None
+        if "refine" not in tried_out and count("refine") < MAX_REFINEMENTS:
+            leaves = coarse_leaves_of_spots(best.context.octree, best.sj, best.hexes,
+                                            _node_grid(best.context.points_q, best.core_node_dual, best.partner))
+            if leaves.size:
+                last = count("refine") + 1 == MAX_REFINEMENTS
+                step = ("refine", {"n_split_leaves": int(leaves.size)},
+                        lambda: _refined_attempt(best, leaves, left, hand_over=not last))
+        if step is None and "recut" not in tried_out and count("recut") < MAX_RECUTS:
+            adds = recut_additions(best.sj, best.hexes, best.n_core, best.quad_owner, best.core_dual_index,
+                                   best.context.hexes, best.core_mask)
+            if adds.size:
+                step = ("recut", {"n_added": int(adds.size)}, lambda: _recut_attempt(best, adds, left))
+        if step is None and "resume" not in tried_out and best.optimisation["stop_reason"] == STOP_HANDED_OVER:
+            step = ("resume", {}, lambda: _recut_attempt(best, np.zeros(0, np.int64), left, "resume"))
+        if step is None:
+            break
+        name, entry, run = step
+        t0 = time.perf_counter()
+        attempt = run()
+        runner.seconds[name] = round(runner.seconds.get(name, 0.0) + time.perf_counter() - t0, 4)
+        spent += attempt.optimisation["seconds"]
+        improved = attempt.sj.min() > best.sj.min()
+        attempts.append({"kind": name, **entry, "min_sj": float(attempt.sj.min()), "kept": bool(improved),
+                         "optimiser_seconds": attempt.optimisation["seconds"]})
+        if improved:
+            best = attempt
+        else:
+            tried_out.add(name)
+    return best, attempts
+
+
+def _recut_attempt(best, adds, left, name="recut"):
+    """The core of ``best`` plus the dual hexes ``adds`` (none: the optimisation resumed),
+    meshed warm with ``left`` work seconds."""
+    core_in = best.core_in.copy()
+    core_in[adds] = True
+    return _mesh_from_core(best.context, core_in, left, _untimed(best.context.runner, name), name, warm=best)
+
+
+def _refined_attempt(best, leaves, left, hand_over=False):
+    """The octree of ``best`` with ``leaves`` split: new dual mesh, signed distances (computed
+    only at the new dual points), clearing; meshed warm with ``left`` work seconds."""
+    c = best.context
+    timed = _untimed(c.runner, "refine")
+    octree = timed("octree", split_leaves, c.octree, leaves)
+    dual = timed("dual", build_dual, octree)
+    points = octree.frame.to_input(dual.points_grid)
+    old = match_points(c.points_q, dual.points_q)
+    d = np.empty(len(points))
+    d[old >= 0] = c.d[old[old >= 0]]
+    fresh = np.flatnonzero(old < 0)
+    if fresh.size:
+        d[fresh] = timed("signed_distance", c.dist.signed_distance, points[fresh])
+    cleared = timed("clearing", keep_mask, c.settings.clearing, d, points, dual.hexes, c.settings.clearance)
+    context = replace(c, octree=octree, points_q=dual.points_q, points=points, hexes=dual.hexes,
+                      kind=dual.kind, d=d)
+    return _mesh_from_core(context, cleared, left, timed, "refine", warm=_warm_in(best, context), hand_over=hand_over)
+
+
+def _warm_in(warm, context):
+    """``warm`` (an attempt on another dual mesh) as seen from ``context``: its core points
+    re-indexed by the dual points of ``context`` at the same grid position (points that are
+    gone, and surface nodes over them, dropped), sorted by dual index as the warm start needs."""
+    new_of_old = match_points(context.points_q, warm.context.points_q)
+    n_cp = warm.core_node_dual.shape[0]
+    new_idx = new_of_old[warm.core_node_dual]
+    kept = np.flatnonzero(new_idx >= 0)
+    kept = kept[np.argsort(new_idx[kept], kind="stable")]
+    position = np.full(n_cp, -1, dtype=np.int64)
+    position[kept] = np.arange(kept.size)
+    partner = position[warm.partner]
+    surface_kept = np.flatnonzero(partner >= 0)
+    points = np.concatenate([warm.points[kept], warm.points[n_cp + surface_kept]])
+    return replace(warm, points=points, core_node_dual=new_idx[kept], partner=partner[surface_kept])
+
+
+def _grid_q(octree, points):
+    """Dual points (input units) back to exact integer coordinates in 1/125 grid units."""
+    return np.rint(octree.frame.to_grid(points) * Q_PER_GRID).astype(np.int64)
+
+
+def _node_grid(points_q, core_node_dual, partner):
+    """(n_nodes, 3) grid position of the dual point (``points_q``, 1/125 grid units) every node
+    of a finished mesh came from: core point k from ``core_node_dual[k]``, surface node j (node
+    ``n_core_points + j``) from its core partner's."""
+    return points_q[np.concatenate([core_node_dual, core_node_dual[partner]])] / Q_PER_GRID
+
+
+def _untimed(runner, name):
     """A ``timed`` that runs the step with progress and cancellation but keeps no seconds
-    (the re-cuts are timed together as the stage ``recut``)."""
+    (the attempts are timed together as the stage ``name``: ``recut`` or ``refine``)."""
 
     def timed(stage, fn, *args, **kwargs):
-        runner.step("recut", 0.0, f"re-cut: {stage}...")
+        runner.step(name, 0.0, f"{name}: {stage}...")
         return fn(*args, **kwargs)
 
     return timed
@@ -157,6 +253,8 @@ class _Context:
     """Inputs shared by every attempt of the final stage (dual mesh in input units)."""
 
     surface: object
+    octree: object
+    points_q: np.ndarray  # (V, 3) int64 dual points in 1/125 grid units
     points: np.ndarray
     hexes: np.ndarray
     kind: np.ndarray
@@ -192,11 +290,16 @@ class _Attempt:
     restriction: dict
     untangle: dict
     optimisation: dict
+    context: _Context
 
 
-def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=None):
+def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=None, hand_over=False):
     """Components, restriction, buffer layer, relaxation, untangling and optimisation of the
     dual hexes ``core_in`` (N,) bool; the optimiser gets ``time_budget`` work seconds.
+
+    ``hand_over``: the optimiser stops after a polish cycle that leaves low spots across a
+    level change of the octree (stop reason ``"handed over"``): an octree refinement there
+    (:func:`_improve`) does more with the budget than further cycles.
 
     ``warm``: a previous :class:`_Attempt` (a re-cut): nodes it had start where it left them
     (see :func:`_warm_core_points`, :func:`_warm_surface_points`) and the relaxation is skipped (it would undo that optimisation).
@@ -265,6 +368,12 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
     )
     options = OptimizeOptions(target_sj=c.settings.quality_target, time_budget=time_budget, seed=c.settings.seed)
 
+    node_grid = _node_grid(c.points_q, core_node_dual, layer.partner)
+
+    def spots_across_levels(p):
+        sj = scaled_jacobian(p, layer.hexes)
+        return coarse_leaves_of_spots(c.octree, sj, layer.hexes, node_grid).size > 0
+
     def run_opt():
         return optimize_mesh(
             untangled,
@@ -274,6 +383,7 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
             options,
             progress=lambda f, m: runner.step(opt_stage, f, m),
             cancel=runner.cancel,
+            after_cycle=spots_across_levels if hand_over else None,
         )
 
     new_points, opt_report = timed("optimise", run_opt)
@@ -294,6 +404,7 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
         restriction=restrict_report,
         untangle=untangle_report,
         optimisation=opt_report,
+        context=c,
     )
 
 

@@ -231,9 +231,8 @@ def leaves_from_internal(internal, max_level):
     return np.concatenate(levels), np.concatenate(ijks)
 
 
-def build_octree(tri_grid, target_size_grid, frame: OctreeFrame, surface_level: int) -> Octree:
-    """Refine, balance and collect leaves. Inputs as for :func:`refine`."""
-    internal = refine(tri_grid, target_size_grid, frame)
+def _octree_from_internal(internal, frame: OctreeFrame, surface_level: int) -> Octree:
+    """Balance the per-level ``internal`` lists (in place) and collect the leaves."""
     balance(internal, frame.max_level)
     leaf_level, leaf_ijk = leaves_from_internal(internal, frame.max_level)
     all_internal = [cell_keys(level, ijk) for level, ijk in enumerate(internal) if ijk.shape[0]]
@@ -245,6 +244,27 @@ def build_octree(tri_grid, target_size_grid, frame: OctreeFrame, surface_level: 
         leaf_level=leaf_level,
         leaf_ijk=leaf_ijk,
     )
+
+
+def build_octree(tri_grid, target_size_grid, frame: OctreeFrame, surface_level: int) -> Octree:
+    """Refine, balance and collect leaves. Inputs as for :func:`refine`."""
+    return _octree_from_internal(refine(tri_grid, target_size_grid, frame), frame, surface_level)
+
+
+def split_leaves(octree: Octree, leaves) -> Octree:
+    """A new octree in which the leaves ``leaves`` (indices into ``octree``'s leaf list) are
+    subdivided, closed under the pairing rule (their siblings split too) and strongly balanced
+    again; leaves at ``frame.max_level`` cannot be split and are skipped. Same frame."""
+    frame = octree.frame
+    leaves = np.asarray(leaves, dtype=np.int64)
+    leaves = leaves[octree.leaf_level[leaves] < frame.max_level]
+    level, ijk = unpack_cell_keys(octree.internal_keys)
+    internal = [ijk[level == lv] for lv in range(frame.max_level)]
+    for lv in np.unique(octree.leaf_level[leaves]).tolist():
+        cells = np.concatenate([internal[lv], octree.leaf_ijk[leaves][octree.leaf_level[leaves] == lv]])
+        cells = _unique_cells(lv, cells)
+        internal[lv] = _sibling_closure(lv, cells) if lv > 0 else cells
+    return _octree_from_internal(internal, frame, octree.surface_level)
 
 
 def build_octree_from_seeds(frame: OctreeFrame, seed_levels, seed_ijk, surface_level: int = 0) -> Octree:
@@ -273,6 +293,7 @@ __all__ = [
     "build_octree_from_seeds",
     "Octree",
     "build_octree",
+    "split_leaves",
     "refine",
     "balance",
     "leaves_from_internal",

@@ -143,6 +143,7 @@ STOP_NO_PROGRESS = "no progress"
 STOP_SWEEPS = "sweep limit"
 STOP_TIME = "time budget"
 STOP_CANCELLED = "cancelled"  # never returned: cancellation raises CancelledError
+STOP_HANDED_OVER = "handed over"  # ``after_cycle`` asked to stop: the caller has a better use for the budget
 
 
 # vertex sweeps
@@ -1208,7 +1209,7 @@ def _as_mask(x, n, name):
 
 
 def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None, fixed=None,
-                  progress=None, cancel=None, clock=None):
+                  progress=None, cancel=None, clock=None, after_cycle=None):
     """Raise the min scaled Jacobian of a hex mesh; returns ``(new_points, report)``.
 
     Parameters
@@ -1227,13 +1228,17 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
     cancel : optional ``callable() -> bool``, polled before every sweep, L-BFGS iteration and
         colour class; when it returns true :class:`~core.errors.CancelledError` is raised and
         nothing is returned.
+    after_cycle : optional ``callable(points) -> bool``, called with the best state after every
+        polish cycle that would be followed by another one; true ends the run with
+        ``"handed over"`` (the final stage then refines the octree at the low spots, which
+        further cycles cannot change, see :mod:`core.spot_refinement`).
 
     Returns
     -------
     new_points : (V, 3) float64, the best state seen (highest min SJ, then fewest hexes below
         ``target_sj``); unused and fixed nodes are unchanged.
     report : JSON-safe dict: ``stop_reason`` (``"target reached"``, ``"no progress"``,
-        ``"sweep limit"`` or ``"time budget"``), ``sweeps``, ``global_sweeps``,
+        ``"sweep limit"``, ``"time budget"`` or ``"handed over"``), ``sweeps``, ``global_sweeps``,
         ``vertex_sweeps``, ``untangle_sweeps``, ``seconds`` (work seconds, :mod:`core.workclock`),
         ``wall_seconds``, ``wall_guard``, ``work_seconds_by_kind``, ``min_sj_before``/``after``,
         ``n_inverted_before``/``after`` (SJ <= 0), ``n_below_target_before``/``after``,
@@ -1265,10 +1270,10 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
 
     clock = clock if clock is not None else _wc.WorkClock()
     with _wc.running(clock):
-        return _optimize(P, hx, surface, project, fix, o, progress, cancel, clock)
+        return _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cycle)
 
 
-def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock):
+def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cycle=None):
     """The driver of :func:`optimize_mesh` (inputs validated, ``clock`` active)."""
     opt = _Optimizer(P, hx, surface, project, fix, o, cancel, clock)
     target = o.target_sj
@@ -1409,6 +1414,8 @@ def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock):
             stop = STOP_TIME
         elif best[0] < cycle_start + o.cycle_gain or sweeps >= o.max_sweeps:
             stop = STOP_NO_PROGRESS if sweeps < o.max_sweeps else STOP_SWEEPS
+        elif after_cycle is not None and after_cycle(best_P):
+            stop = STOP_HANDED_OVER
         else:  # time left and the cycle paid off: sweep again from the polished state
             stop = None
             opt.budget = opt.elapsed() + sweep_share * (o.time_budget - opt.elapsed())

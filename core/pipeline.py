@@ -227,7 +227,7 @@ def generate(surface, settings: Settings | None = None, progress=None, cancel=No
             from .final import finish
 
             d = cached.distance if cached is not None else None
-            points, hexes, cell_data = finish(
+            points, hexes, cell_data, octree = finish(
                 surface, octree, points, hexes, cell_data, settings, runner, distance=d, index=runner.extra.pop("_index", None)
             )
     runner.step("report", 0.0, "measuring quality")

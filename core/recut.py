@@ -30,19 +30,28 @@ from .topology import HEX_FACES, group_rows
 SPOT_BAND = 0.005
 
 
-def worst_spot(sj, hexes, band=SPOT_BAND):
-    """The hexes of the worst spot: those within ``band`` of the minimum SJ that are connected
-    (through shared nodes, within that set) to the hex of the minimum. Sorted indices."""
+def low_spots(sj, hexes, band=SPOT_BAND):
+    """``(low, label)``: the hexes with SJ below ``min + band`` and the spot (connected
+    component through shared nodes, within that set) of each."""
     sj = np.asarray(sj, dtype=np.float64)
     hexes = np.asarray(hexes, dtype=np.int64)
     if sj.size == 0:
-        return np.zeros(0, dtype=np.int64)
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     low = np.flatnonzero(sj < sj.min() + band)
     nodes, local = np.unique(hexes[low].ravel(), return_inverse=True)
     n = len(low)
     incidence = csr_matrix((np.ones(8 * n), (np.repeat(np.arange(n), 8), local)), shape=(n, len(nodes)))
     _, label = connected_components(incidence @ incidence.T, directed=False)
-    first = int(np.argmin(sj[low]))
+    return low, label
+
+
+def worst_spot(sj, hexes, band=SPOT_BAND):
+    """The hexes of the worst spot: those within ``band`` of the minimum SJ that are connected
+    (through shared nodes, within that set) to the hex of the minimum. Sorted indices."""
+    low, label = low_spots(sj, hexes, band)
+    if low.size == 0:
+        return low
+    first = int(np.argmin(np.asarray(sj)[low]))
     return low[label == label[first]]
 
 
@@ -92,4 +101,4 @@ def recut_additions(sj, hexes, n_core, quad_owner, core_dual_index, dual_hexes, 
     return face_neighbours_outside(dual_hexes, kept, np.asarray(core_dual_index, dtype=np.int64)[owners])
 
 
-__all__ = ["SPOT_BAND", "worst_spot", "worst_buffer_owners", "face_neighbours_outside", "recut_additions"]
+__all__ = ["SPOT_BAND", "low_spots", "worst_spot", "worst_buffer_owners", "face_neighbours_outside", "recut_additions"]

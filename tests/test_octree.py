@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from core.frame import OctreeFrame
-from core.octree import build_octree, build_octree_from_seeds
+from core.cellkeys import cell_keys
+from core.octree import build_octree, build_octree_from_seeds, split_leaves
 from octree_checks import leaves_tile_root, max_neighbour_level_jump, sibling_groups_complete
 
 
@@ -32,6 +33,33 @@ def test_single_deep_seed_forces_graded_rings():
     assert sibling_groups_complete(tree)
     # balance had to add cells: more than one refinement chain
     assert len(np.unique(tree.leaf_level)) >= 4
+
+
+def _leaf_keys(tree):
+    return set(cell_keys(tree.leaf_level, tree.leaf_ijk).tolist())
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_split_leaves_splits_them_and_keeps_the_tree_balanced_and_paired(seed):
+    tree = random_octree(seed)
+    assert _leaf_keys(split_leaves(tree, [])) == _leaf_keys(tree)  # nothing to split: same leaves
+    rng = np.random.default_rng(seed)
+    coarse = np.flatnonzero(tree.leaf_level < tree.frame.max_level)
+    chosen = rng.choice(coarse, size=3, replace=False)
+    finest = np.flatnonzero(tree.leaf_level == tree.frame.max_level)[:2]  # cannot split: skipped
+    new = split_leaves(tree, np.concatenate([chosen, finest]))
+    keys = _leaf_keys(new)
+    for n in chosen:  # each chosen leaf is gone; its 8 children (or their descendants) tile it
+        assert cell_keys(tree.leaf_level[n], tree.leaf_ijk[n]) not in keys
+        kids = 2 * tree.leaf_ijk[n] + np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)])
+        state, _ = new.classify(tree.leaf_level[n] + 1, kids)
+        assert np.isin(state, [1, 2]).all()  # LEAF or INTERNAL
+    for n in finest:
+        assert cell_keys(tree.leaf_level[n], tree.leaf_ijk[n]) in keys
+    assert max_neighbour_level_jump(new) <= 1
+    assert sibling_groups_complete(new)
+    assert leaves_tile_root(new)
+    assert new.n_leaves > tree.n_leaves
 
 
 def test_unrefined_root_is_one_leaf():

@@ -19,6 +19,7 @@ from core.errors import CancelledError
 from core.frame import OctreeFrame
 from core.octree import build_octree_from_seeds
 from core.optimize import (
+    STOP_HANDED_OVER,
     STOP_NO_PROGRESS,
     STOP_SWEEPS,
     STOP_TARGET,
@@ -30,7 +31,7 @@ from core.quality import edge_ratio, scaled_jacobian
 from core.samples import icosphere
 from core.topology import boundary_quads, conformity
 
-STOP_REASONS = {STOP_TARGET, STOP_NO_PROGRESS, STOP_SWEEPS, STOP_TIME}
+STOP_REASONS = {STOP_TARGET, STOP_NO_PROGRESS, STOP_SWEEPS, STOP_TIME, STOP_HANDED_OVER}
 
 
 # --------------------------------------------------------------------------------------------
@@ -341,6 +342,25 @@ def test_no_progress_stops_before_the_sweep_limit():
     new, rep = optimize_mesh(points, hexes, surface, sphere_project(1.0), opts)
     assert rep["stop_reason"] == STOP_NO_PROGRESS and rep["sweeps"] < 400
     assert_report_consistent(rep, new, hexes, opts.target_sj)
+
+
+def test_after_cycle_can_end_the_run_after_a_polish_cycle():
+    """``after_cycle`` sees the best state after a cycle that would be followed by another;
+    true ends the run there ("handed over"), false changes nothing."""
+    points, hexes, surface, _ = pillowed_sphere(8)
+    opts = OptimizeOptions(target_sj=0.95, time_budget=30, seed=3)
+    full, rep = optimize_mesh(points, hexes, surface, sphere_project(1.0), opts)
+    assert len(rep["cycles"]) >= 2  # the run sweeps again after its first polish
+    seen = []
+    same, rep_same = optimize_mesh(points, hexes, surface, sphere_project(1.0), opts,
+                                   after_cycle=lambda p: seen.append(p.copy()) is None and False)
+    assert np.array_equal(same, full) and rep_same["history"] == rep["history"]
+    assert len(seen) == len(rep["cycles"]) - 1  # not after the last one (it stopped anyway)
+    assert scaled_jacobian(seen[0], hexes).min() == pytest.approx(rep["cycles"][0]["min_sj_after_polish"])
+    first, rep_first = optimize_mesh(points, hexes, surface, sphere_project(1.0), opts, after_cycle=lambda p: True)
+    assert rep_first["stop_reason"] == STOP_HANDED_OVER and len(rep_first["cycles"]) == 1
+    assert np.array_equal(first, seen[0])
+    assert_report_consistent(rep_first, first, hexes, opts.target_sj)
 
 
 def test_tiny_time_budget_returns_the_best_state_and_says_so():

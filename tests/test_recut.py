@@ -81,19 +81,18 @@ def test_recut_additions_fill_next_to_the_worst_buffer_hex():
 
 
 def assert_best_attempt_kept(result):
-    """Every kept re-cut raised the minimum; only the last may be rejected, and then it did
-    not beat the mesh that was returned."""
-    recuts = result.report["final"]["recuts"]
+    """Every kept attempt (re-cut, refinement, resumed optimisation) raised the minimum, and
+    the mesh returned is the last kept one (or the first mesh), at least as good as any
+    rejected attempt. Returns the attempts."""
+    attempts = result.report["final"]["attempts"]
     final_sj = float(result.cell_data["scaled_jacobian"].min())
-    kept = [c["min_sj"] for c in recuts if c["kept"]]
-    assert all(c["kept"] for c in recuts[:-1])
+    kept = [a["min_sj"] for a in attempts if a["kept"]]
     assert kept == sorted(kept) and len(set(kept)) == len(kept)
     if kept:
         assert np.isclose(final_sj, kept[-1])
-    if recuts and not recuts[-1]["kept"]:
-        assert recuts[-1]["min_sj"] <= final_sj
+    assert all(a["min_sj"] <= final_sj for a in attempts if not a["kept"])
     assert np.isclose(result.report["final"]["optimisation"]["min_sj_after"], final_sj)
-    return recuts
+    return attempts
 
 
 @pytest.mark.slow
@@ -103,7 +102,7 @@ def test_recut_lifts_the_bunnys_worst_spot(monkeypatch):
     monkeypatch.setattr(final, "MAX_RECUTS", 1)  # one re-cut is what lifts it (keeps the test ~3 min)
     surface = read_surface(SURFACES / "bunny_tri.raw")
     result = generate(surface, Settings(time_budget=3600.0))
-    recuts = assert_best_attempt_kept(result)
+    recuts = [a for a in assert_best_attempt_kept(result) if a["kind"] == "recut"]
     assert recuts and recuts[0]["kept"], recuts  # the worst spot before: buffer hexes on a notch
     # 0.574 with numpy 2.4 / scipy 1.17, 0.560 with the test venv's numpy 1.26 / scipy 1.15 (the
     # optimiser's path is that sensitive); with numpy 2.4 the first optimisation ends at 0.543
@@ -115,14 +114,14 @@ def test_no_recut_once_the_quality_target_is_reached():
     v, t = icosphere(1.0, 3)
     r = generate(Surface.from_arrays(v, t), Settings(resolution=12, time_budget=3600.0))
     assert r.report["final"]["optimisation"]["stop_reason"] == "target reached"
-    assert r.report["final"]["recuts"] == []
+    assert r.report["final"]["attempts"] == []
 
 
 def test_no_recut_when_the_first_optimisation_used_the_budget():
     surface = read_surface(SURFACES / "bone_tri.raw")
     r = generate(surface, Settings(time_budget=2.0))
     assert r.report["final"]["optimisation"]["stop_reason"] == "time budget"
-    assert r.report["final"]["recuts"] == []
+    assert r.report["final"]["attempts"] == []
 
 
 def _first_attempt(resolution=10, time_budget=1.0):
@@ -141,8 +140,9 @@ def _first_attempt(resolution=10, time_budget=1.0):
     d = dist.signed_distance(dual.points)
     tri_shell, shell_solid = solid_of_shell(surface.vertices, surface.triangles)
     runner = _Runner(None, None)
-    context = final._Context(surface, dual.points, dual.hexes, dual.cell_data["kind"], d, dist, tri_shell,
-                             shell_solid, settings, runner)
+    points_q = final._grid_q(dual.octree, dual.points)
+    context = final._Context(surface, dual.octree, points_q, dual.points, dual.hexes, dual.cell_data["kind"], d, dist,
+                             tri_shell, shell_solid, settings, runner)
     cleared = keep_mask(settings.clearing, d, dual.points, dual.hexes, settings.clearance)
     return final, context, cleared, final._mesh_from_core(context, cleared, time_budget, runner.timed, "optimise")
 
@@ -172,7 +172,7 @@ def test_warm_start_after_a_fill():
     assert adds.size > 0
     core_in = first.core_in.copy()
     core_in[adds] = True
-    second = final._mesh_from_core(context, core_in, 1.0, final._untimed(context.runner), "recut", warm=first)
+    second = final._mesh_from_core(context, core_in, 1.0, final._untimed(context.runner, "recut"), "recut", warm=first)
     assert second.n_core > first.n_core and second.sj.min() > 0
     # the start: known core points at their optimised positions, new ones moved with their hexes
     core_points, core_hexes, node_dual = _core_of(final, context, second.core_mask)

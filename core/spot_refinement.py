@@ -1,0 +1,75 @@
+"""Octree refinement at the low spots of a finished mesh (the transition moves away).
+
+When the optimiser has stalled, the lowest hexes often form spots of transition-template hexes
+(face, edge templates) around a 2:1 level change of the octree, one or two layers under the
+buffer layer: the template's topology, not the node positions, sets the floor (restarting the
+optimiser on the spot returns the same minimum). Splitting the *coarse* leaves of such a spot
+(those coarser than the spot's finest leaf) moves the level change one cell away, where the
+templates have room; the dual mesh, the clearing and the final stage are then rebuilt on the
+new octree and the better mesh is kept (see :mod:`.final`).
+
+Measured (glass2 at default density, whole pipeline run again cold on the refined octree):
+0.6025 -> 0.6415 splitting the 35 level-7 leaves of its three spots at the 7/8 change;
+splitting every leaf of the spots (also the fine ones, making a new 8/9 change there) gave
+0.6067 only.
+
+Conventions: grid units as in :mod:`.frame` (dual coordinates are multiples of 1/125 grid
+unit); the spots are the connected groups (through shared nodes) of hexes within ``band`` of
+the minimum scaled Jacobian.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .octree import LEAF, Octree
+from .recut import SPOT_BAND, low_spots
+
+def leaves_containing(octree: Octree, points_grid) -> np.ndarray:
+    """(n,) index of the leaf containing each point (grid units), -1 outside the root. A point
+    on a face between leaves gets the leaf on its + side (the cell index is the floor)."""
+    p = np.asarray(points_grid, dtype=np.float64).reshape(-1, 3)
+    out = np.full(len(p), -1, dtype=np.int64)
+    for level in np.unique(octree.leaf_level).tolist():
+        ijk = np.floor(p / float(octree.frame.cell_size(level))).astype(np.int64)
+        state, leaf = octree.classify(level, ijk)
+        hit = (state == LEAF) & (out < 0)
+        out[hit] = leaf[hit]
+    return out
+
+
+def coarse_leaves_of_spots(octree: Octree, sj, hexes, node_grid, band=SPOT_BAND) -> np.ndarray:
+    """Leaves to split: for every low spot of the mesh ``hexes`` (per-hex ``sj``), the leaves
+    holding its nodes that are coarser than the finest of them (none for a spot inside one
+    level). ``node_grid`` (n_nodes, 3): where each node came from in the octree (grid units),
+    e.g. its dual point (a surface node: its core partner's). Sorted unique leaf indices,
+    leaves at the octree's deepest level excluded (they cannot split)."""
+    low, label = low_spots(sj, hexes, band)
+    if low.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    hexes = np.asarray(hexes, dtype=np.int64)
+    node_spot = np.repeat(label, 8)
+    leaf = leaves_containing(octree, np.asarray(node_grid)[hexes[low].ravel()])
+    ok = leaf >= 0
+    leaf, node_spot = leaf[ok], node_spot[ok]
+    level = octree.leaf_level[leaf]
+    finest = np.full(int(label.max()) + 1, -1, dtype=np.int64)
+    np.maximum.at(finest, node_spot, level)
+    split = np.unique(leaf[level < finest[node_spot]])
+    return split[octree.leaf_level[split] < octree.frame.max_level]
+
+
+def match_points(old_q, new_q) -> np.ndarray:
+    """(n_new,) index of each new integer point (n_new, 3) among ``old_q`` (n_old, 3), -1 when
+    it is not there. Exact integer comparison (dual coordinates in 1/125 grid units)."""
+    old_q = np.asarray(old_q, dtype=np.int64).reshape(-1, 3)
+    new_q = np.asarray(new_q, dtype=np.int64).reshape(-1, 3)
+    both = np.concatenate([old_q, new_q])
+    _, inverse = np.unique(both, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    where_old = np.full(inverse.max() + 1 if inverse.size else 0, -1, dtype=np.int64)
+    where_old[inverse[: len(old_q)]] = np.arange(len(old_q))
+    return where_old[inverse[len(old_q):]]
+
+
+__all__ = ["leaves_containing", "coarse_leaves_of_spots", "match_points"]

@@ -1,0 +1,78 @@
+"""Octree refinement at the low spots (core/spot_refinement.py) and its use in the final stage."""
+
+import numpy as np
+
+from core.frame import OctreeFrame
+from core.octree import build_octree_from_seeds
+from core.spot_refinement import coarse_leaves_of_spots, leaves_containing, match_points
+from test_recut import grid_hexes
+
+
+def two_level_tree():
+    """max_level 4 (root side 32 G): leaves of level 3 (side 4 G) in the octant [0, 16)^3 and
+    of level 2 (side 8 G) everywhere else."""
+    frame = OctreeFrame(origin=np.zeros(3), unit=1.0, max_level=4)
+    return build_octree_from_seeds(frame, [0, 1, 2], [[0, 0, 0]] * 3)
+
+
+def test_leaves_containing_finds_the_leaf_at_its_own_level():
+    tree = two_level_tree()
+    assert sorted(np.unique(tree.leaf_level).tolist()) == [2, 3]
+    found = leaves_containing(tree, np.array([[1.0, 1.0, 1.0], [20.0, 2.0, 2.0], [14.0, 14.0, 14.0],
+                                              [-1.0, 0.0, 0.0]]))
+    assert found[-1] == -1
+    assert tree.leaf_level[found[:3]].tolist() == [3, 2, 3]
+    assert tree.leaf_ijk[found[:3]].tolist() == [[0, 0, 0], [2, 0, 0], [3, 3, 3]]
+
+
+def test_only_the_coarse_leaves_of_a_spot_across_a_level_change_are_split():
+    tree = two_level_tree()
+    # a row of 4 hexes along x at y = z = 2, nodes at x = 5, 9, 13, 17, 21: the first three in
+    # level-3 leaves, the last two in the level-2 leaf (2, 0, 0)
+    points, hexes = grid_hexes(4, 1, 1)
+    node_grid = points * np.array([4.0, 1.0, 1.0]) + np.array([5.0, 2.0, 2.0])
+    sj = np.array([0.9, 0.9, 0.6, 0.6])  # the spot: hexes 2 and 3 (x from 13 to 21)
+    split = coarse_leaves_of_spots(tree, sj, hexes, node_grid)
+    assert tree.leaf_level[split].tolist() == [2] and tree.leaf_ijk[split[0]].tolist() == [2, 0, 0]
+    for sj in ([0.6, 0.6, 0.9, 0.9], [0.9, 0.9, 0.9, 0.6]):  # a spot inside one level
+        assert coarse_leaves_of_spots(tree, np.array(sj), hexes, node_grid).size == 0
+    # two spots, one inside the fine level, one across the change: only the second gives leaves
+    split = coarse_leaves_of_spots(tree, np.array([0.6, 0.9, 0.601, 0.601]), hexes, node_grid)
+    assert tree.leaf_ijk[split].tolist() == [[2, 0, 0]]
+    # a fine spot and a coarse one apart: each lies inside one level, nothing is split
+    assert coarse_leaves_of_spots(tree, np.array([0.6, 0.9, 0.9, 0.601]), hexes, node_grid).size == 0
+
+
+def test_match_points_finds_exact_integer_points_only():
+    old = np.array([[0, 0, 0], [5, 1, 2], [7, 7, 7]])
+    new = np.array([[7, 7, 7], [5, 1, 3], [0, 0, 0], [5, 1, 2]])
+    assert match_points(old, new).tolist() == [2, -1, 0, 1]
+    assert match_points(old, np.zeros((0, 3))).size == 0
+
+
+def _by_grid_position(q, values):
+    return {tuple(k): v for k, v in zip(np.asarray(q).tolist(), np.asarray(values).tolist())}
+
+
+def test_a_refined_attempt_starts_from_the_previous_mesh_where_the_dual_points_stay():
+    from test_recut import _first_attempt
+
+    final, context, _, first = _first_attempt()
+    # the sphere's core lies in one level: split the leaves under its worst hex
+    worst = first.hexes[np.argmin(first.sj)]
+    leaves = np.unique(leaves_containing(context.octree, final._node_grid(context.points_q, first.core_node_dual, first.partner)[worst]))
+    second = final._refined_attempt(first, leaves, 1.0)
+    assert second.context.octree.n_leaves > context.octree.n_leaves and second.sj.min() > 0
+    warm = final._warm_in(first, second.context)
+    assert np.all(np.diff(warm.core_node_dual) > 0)  # sorted, as the warm start needs
+    # every core point kept: the same dual grid position, at its optimised position
+    n_first, n_warm = len(first.core_node_dual), len(warm.core_node_dual)
+    was = _by_grid_position(context.points_q[first.core_node_dual], first.points[:n_first])
+    now = second.context.points_q[warm.core_node_dual]
+    assert all(was[k] == p for k, p in zip(map(tuple, now.tolist()), warm.points[:n_warm].tolist()))
+    assert 0 < n_first - n_warm < n_first  # the split leaves' centres are gone, the rest stays
+    # every surface node kept sits over the same core point as before, where it was
+    was_s = _by_grid_position(context.points_q[first.core_node_dual[first.partner]], first.points[n_first:])
+    now_s = second.context.points_q[warm.core_node_dual[warm.partner]]
+    assert len(warm.partner) == len(warm.points) - n_warm > 0
+    assert all(was_s[k] == p for k, p in zip(map(tuple, now_s.tolist()), warm.points[n_warm:].tolist()))
