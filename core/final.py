@@ -12,15 +12,30 @@
    left the final min SJ unchanged (bone 0.596 vs 0.595, kitten 0.535 vs 0.532, bunny 0.545 vs
    0.543 at the authors' counts) while costing 3-44 s (bunny at default density: 44 s);
 7. Jacobian-controlled optimisation with a monotone min-SJ guarantee (:mod:`.optimize`);
-8. re-cut (:mod:`.recut`): while the quality target is not reached, at least
-   ``RECUT_MIN_SHARE`` of the optimiser's time budget is left and the worst spot has buffer
-   hexes, the cleared dual hexes next to the core under them join the core and steps 3-7 run
-   again, warm (nodes the previous mesh had start at their optimised positions, no
-   relaxation) with the time left. The better mesh (min SJ) is kept; a re-cut that does not
-   raise the minimum ends the loop (at most ``MAX_RECUTS``). Default density: bunny 0.543 ->
-   0.574, fertility 0.574 -> 0.610. Optimising only the nodes within 4 or 8 hex layers of the
-   change was 2-5x faster but gave fertility 0.5786 only: the whole mesh re-optimised from the
-   new start lifts its other spots too (restarting the optimiser without a re-cut: no gain).
+8. improvement attempts (:func:`_improve`) while the quality target is not reached and at
+   least ``RECUT_MIN_SHARE`` of the optimiser's time budget is left, each warm (nodes the
+   previous mesh had start at their optimised positions, no relaxation) with the time left,
+   the better mesh (min SJ) kept; a kind of attempt that does not raise the minimum is not
+   tried again:
+
+   * **octree refinement at the low spots** (:mod:`.spot_refinement`, at most
+     ``MAX_REFINEMENTS``): where the hexes within 0.005 of the minimum form spots across a
+     2:1 level change (transition templates, which no node movement lifts past their floor),
+     the spots' coarse leaves are split, the octree balanced again, and the dual mesh,
+     clearing and steps 3-7 rebuilt (signed distances computed only at the new dual points).
+     So that this has budget left, the optimiser of the first attempt (and of a refinement
+     that may be followed by another) hands its budget over after the first polish cycle that
+     leaves such spots (stop reason ``"handed over"``) instead of cycling on. Measured at
+     default density: glass2 0.6025 -> 0.6362 (two refinements, 37 and 6 leaves), bunny at
+     the authors' count 0.5676 -> 0.6119 (8 and 35 leaves);
+   * **re-cut** (:mod:`.recut`, at most ``MAX_RECUTS``): the worst spot has buffer hexes
+     standing on a notch of the core: the cleared dual hexes next to the core under them join
+     the core and steps 3-7 run again. Default density: bunny 0.543 -> 0.574, fertility
+     0.574 -> 0.610. Optimising only the nodes within 4 or 8 hex layers of the change was 2-5x
+     faster but gave fertility 0.5786 only: the whole mesh re-optimised from the new start
+     lifts its other spots too;
+   * **resume**: when the best mesh's optimiser handed over and nothing else applies, its
+     optimisation continues from where it stopped with the time left.
 
 All coordinates are in input units. Hex kinds in ``cell_data["kind"]``: the dual kinds of
 :data:`.dual.KIND_NAMES` plus ``KIND_BUFFER`` for buffer hexes.
@@ -160,9 +175,9 @@ def _improve(best, spent):
             adds = recut_additions(best.sj, best.hexes, best.n_core, best.quad_owner, best.core_dual_index,
                                    best.context.hexes, best.core_mask)
             if adds.size:
-                step = ("recut", {"n_added": int(adds.size)}, lambda: _recut_attempt(best, adds, left))
+                step = ("recut", {"n_added": int(adds.size)}, lambda: _warm_attempt(best, adds, left, "recut"))
         if step is None and "resume" not in tried_out and best.optimisation["stop_reason"] == STOP_HANDED_OVER:
-            step = ("resume", {}, lambda: _recut_attempt(best, np.zeros(0, np.int64), left, "resume"))
+            step = ("resume", {}, lambda: _warm_attempt(best, np.zeros(0, np.int64), left, "resume"))
         if step is None:
             break
         name, entry, run = step
@@ -180,7 +195,7 @@ def _improve(best, spent):
     return best, attempts
 
 
-def _recut_attempt(best, adds, left, name="recut"):
+def _warm_attempt(best, adds, left, name):
     """The core of ``best`` plus the dual hexes ``adds`` (none: the optimisation resumed),
     meshed warm with ``left`` work seconds."""
     core_in = best.core_in.copy()
@@ -189,10 +204,16 @@ def _recut_attempt(best, adds, left, name="recut"):
 
 
 def _refined_attempt(best, leaves, left, hand_over=False):
-    """The octree of ``best`` with ``leaves`` split: new dual mesh, signed distances (computed
-    only at the new dual points), clearing; meshed warm with ``left`` work seconds."""
-    c = best.context
-    timed = _untimed(c.runner, "refine")
+    """The octree of ``best`` with ``leaves`` split (:func:`_refined_context`), meshed warm
+    with ``left`` work seconds."""
+    timed = _untimed(best.context.runner, "refine")
+    context, cleared = _refined_context(best.context, leaves, timed)
+    return _mesh_from_core(context, cleared, left, timed, "refine", warm=_warm_in(best, context), hand_over=hand_over)
+
+
+def _refined_context(c, leaves, timed):
+    """``(context, cleared)`` of the octree of ``c`` with ``leaves`` split: new dual mesh,
+    signed distances (computed only at the new dual points), clearing."""
     octree = timed("octree", split_leaves, c.octree, leaves)
     dual = timed("dual", build_dual, octree)
     points = octree.frame.to_input(dual.points_grid)
@@ -205,7 +226,7 @@ def _refined_attempt(best, leaves, left, hand_over=False):
     cleared = timed("clearing", keep_mask, c.settings.clearing, d, points, dual.hexes, c.settings.clearance)
     context = replace(c, octree=octree, points_q=dual.points_q, points=points, hexes=dual.hexes,
                       kind=dual.kind, d=d)
-    return _mesh_from_core(context, cleared, left, timed, "refine", warm=_warm_in(best, context), hand_over=hand_over)
+    return context, cleared
 
 
 def _warm_in(warm, context):
@@ -293,18 +314,29 @@ class _Attempt:
     context: _Context
 
 
-def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=None, hand_over=False):
-    """Components, restriction, buffer layer, relaxation, untangling and optimisation of the
-    dual hexes ``core_in`` (N,) bool; the optimiser gets ``time_budget`` work seconds.
+@dataclass
+class _Layered:
+    """A core (after components and restriction) with its buffer layer, before relaxation."""
 
-    ``hand_over``: the optimiser stops after a polish cycle that leaves low spots across a
-    level change of the octree (stop reason ``"handed over"``): an octree refinement there
-    (:func:`_improve`) does more with the budget than further cycles.
+    keep: np.ndarray  # (N,) bool dual hexes of the core
+    solids: set
+    restriction: dict
+    core_hexes: np.ndarray
+    core_kind: np.ndarray
+    core_node_dual: np.ndarray
+    layer: object  # :class:`.buffer.BufferLayer`
 
-    ``warm``: a previous :class:`_Attempt` (a re-cut): nodes it had start where it left them
-    (see :func:`_warm_core_points`, :func:`_warm_surface_points`) and the relaxation is skipped (it would undo that optimisation).
-    """
-    hexes, points, d, dist, runner = c.hexes, c.points, c.d, c.dist, c.runner
+
+def _closest_point_projector(dist):
+    """``p (n, 3) -> (n, 3)`` closest points on the surface of ``dist``."""
+    return lambda p: dist.closest_points(p)[1]
+
+
+def _core_with_layer(c: _Context, core_in, timed, warm=None) -> _Layered:
+    """Components, restriction, components again and the buffer layer (surface nodes at their
+    closest surface points) of the dual hexes ``core_in`` (N,) bool; ``warm`` as for
+    :func:`_mesh_from_core`. Raises :class:`SurfaceError` when no core is left."""
+    hexes, points, d, dist = c.hexes, c.points, c.d, c.dist
 
     def components(mask):
         idx = np.flatnonzero(mask)
@@ -329,20 +361,12 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
             "no core mesh is left inside the surface: the model is too thin for this density; "
             "increase the resolution (or lower cell_size)"
         )
-    if len(solids) < c.n_solids and warm is None:  # said once, by the first attempt
-        runner.extra.setdefault("warnings", []).append(
-            f"{c.n_solids - len(solids)} of {c.n_solids} solids got no core mesh (thinner than the cells); "
-            "raise the resolution to mesh them"
-        )
     core_points, core_hexes, used = _compact(points, hexes[keep])
     core_node_dual = np.flatnonzero(used)
-    core_kind = c.kind[keep]
     if warm is not None:
         core_points, _ = _warm_core_points(warm, core_points, core_hexes, core_node_dual, points)
 
-    def project(p):
-        return dist.closest_points(p)[1]
-
+    project = _closest_point_projector(dist)
     surface = c.surface
 
     def cast(origins, directions, t_max):
@@ -350,6 +374,35 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
         return np.where(hits[0] <= t_max, hits[0], np.inf)
 
     layer = timed("buffer_layer", add_buffer_layer, core_points, core_hexes, project, cast)
+    return _Layered(keep, solids, restrict_report, core_hexes, c.kind[keep], core_node_dual, layer)
+
+
+def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=None, hand_over=False):
+    """Components, restriction, buffer layer (:func:`_core_with_layer`), relaxation,
+    untangling and optimisation of the dual hexes ``core_in`` (N,) bool; the optimiser gets
+    ``time_budget`` work seconds.
+
+    ``hand_over``: the optimiser stops after a polish cycle that leaves low spots across a
+    level change of the octree (stop reason ``"handed over"``) while at least
+    ``RECUT_MIN_SHARE`` of the whole budget is left: an octree refinement there
+    (:func:`_improve`) does more with it than further cycles.
+
+    ``warm``: a previous :class:`_Attempt` (a re-cut): nodes it had start where it left them
+    (see :func:`_warm_core_points`, :func:`_warm_surface_points`) and the relaxation is skipped (it would undo that optimisation).
+    """
+    dist, runner = c.dist, c.runner
+    layered = _core_with_layer(c, core_in, timed, warm)
+    keep, solids, restrict_report = layered.keep, layered.solids, layered.restriction
+    core_hexes, core_kind, core_node_dual, layer = (layered.core_hexes, layered.core_kind, layered.core_node_dual,
+                                                    layered.layer)
+    if len(solids) < c.n_solids and warm is None:  # said once, by the first attempt
+        runner.extra.setdefault("warnings", []).append(
+            f"{c.n_solids - len(solids)} of {c.n_solids} solids got no core mesh (thinner than the cells); "
+            "raise the resolution to mesh them"
+        )
+
+    project = _closest_point_projector(dist)
+    surface = c.surface
     out_kind = np.concatenate([core_kind, np.full(layer.hexes.shape[0] - core_hexes.shape[0], KIND_BUFFER)])
     surface_quads = layer.hexes[layer.buffer_hexes][:, 4:]
     if warm is None:
@@ -370,7 +423,9 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
 
     node_grid = _node_grid(c.points_q, core_node_dual, layer.partner)
 
-    def spots_across_levels(p):
+    def spots_across_levels(p, spent):
+        if time_budget - spent < RECUT_MIN_SHARE * c.settings.time_budget:
+            return False  # too little left for a refinement: cycle on
         sj = scaled_jacobian(p, layer.hexes)
         return coarse_leaves_of_spots(c.octree, sj, layer.hexes, node_grid).size > 0
 

@@ -24,14 +24,22 @@ def _samples(points, faces):
     return np.concatenate([used, centres, mids])
 
 
+def surface_to_boundary(points, hexes, surface_vertices, surface_triangles):
+    """``(samples (n, 3), distances (n,))``: the surface samples (vertices, triangle centroids,
+    edge midpoints) and their unsigned distance to the mesh boundary (its quads split into two
+    triangles each), input units."""
+    quads, _ = boundary_quads(hexes)
+    tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    samples = _samples(surface_vertices, surface_triangles)
+    return samples, TriangleSurfaceDistance(points, tris).closest_points(samples)[0]
+
+
 def hausdorff(points, hexes, surface_vertices, surface_triangles, surface_index=None) -> dict:
     """``{"max", "mean", "mesh_to_surface_max", "surface_to_mesh_max", "max_rel", "mean_rel"}``."""
     quads, _ = boundary_quads(hexes)
-    tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
     surf = surface_index or TriangleSurfaceDistance(surface_vertices, surface_triangles)
     d1 = surf.closest_points(_samples(points, quads))[0]
-    mesh = TriangleSurfaceDistance(points, tris)
-    d2 = mesh.closest_points(_samples(surface_vertices, surface_triangles))[0]
+    _, d2 = surface_to_boundary(points, hexes, surface_vertices, surface_triangles)
     diag = float(np.linalg.norm(surface_vertices.max(axis=0) - surface_vertices.min(axis=0)))
     both = np.concatenate([d1, d2])
     out = {

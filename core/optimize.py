@@ -94,7 +94,9 @@ A *sweep* is one step of the driver; ``report["history"]`` holds the min SJ afte
    below the target; fewer tangled hexes) in the last phase, or a cycle below ``cycle_gain``
    -> ``"no progress"``; ``max_sweeps`` -> ``"sweep limit"``; the time budget (in work seconds
    of :mod:`core.workclock`, so a run ended by it is deterministic too; polled between
-   L-BFGS trials, colour classes and LP iterations) -> ``"time budget"``. The best state seen
+   L-BFGS trials, colour classes and LP iterations) -> ``"time budget"``; ``after_cycle``
+   returning true after a cycle that would be followed by another -> ``"handed over"`` (the
+   final stage's octree refinement at the low spots). The best state seen
    (highest min SJ, then highest untangled min, then fewest hexes below target) is returned.
    ``cancel()`` is polled at the same points and raises :class:`~core.errors.CancelledError`.
    ``report["cycles"]`` lists per cycle its sweeps, the min SJ after them and after the
@@ -1228,8 +1230,9 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
     cancel : optional ``callable() -> bool``, polled before every sweep, L-BFGS iteration and
         colour class; when it returns true :class:`~core.errors.CancelledError` is raised and
         nothing is returned.
-    after_cycle : optional ``callable(points) -> bool``, called with the best state after every
-        polish cycle that would be followed by another one; true ends the run with
+    after_cycle : optional ``callable(points, work_seconds) -> bool``, called with the best
+        state and the work seconds spent so far after every polish cycle that would be
+        followed by another one; true ends the run with
         ``"handed over"`` (the final stage then refines the octree at the low spots, which
         further cycles cannot change, see :mod:`core.spot_refinement`).
 
@@ -1414,7 +1417,7 @@ def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cy
             stop = STOP_TIME
         elif best[0] < cycle_start + o.cycle_gain or sweeps >= o.max_sweeps:
             stop = STOP_NO_PROGRESS if sweeps < o.max_sweeps else STOP_SWEEPS
-        elif after_cycle is not None and after_cycle(best_P):
+        elif after_cycle is not None and after_cycle(best_P, opt.elapsed()):
             stop = STOP_HANDED_OVER
         else:  # time left and the cycle paid off: sweep again from the polished state
             stop = None

@@ -8,10 +8,12 @@ optimiser on the spot returns the same minimum). Splitting the *coarse* leaves o
 templates have room; the dual mesh, the clearing and the final stage are then rebuilt on the
 new octree and the better mesh is kept (see :mod:`.final`).
 
-Measured (glass2 at default density, whole pipeline run again cold on the refined octree):
-0.6025 -> 0.6415 splitting the 35 level-7 leaves of its three spots at the 7/8 change;
-splitting every leaf of the spots (also the fine ones, making a new 8/9 change there) gave
-0.6067 only.
+Measured on glass2 at default density (first mesh 0.6025, its three lowest spots of face
+templates at the 7/8 level change): splitting the 35 level-7 leaves of the spots and running
+the whole pipeline again cold gave 0.6415 (with the full budget); splitting every leaf of the
+spots (also the fine ones, which makes a new 8/9 change there) gave 0.6067 only. In the final
+stage (warm, the budget handed over after the first polish cycle): 0.5999 -> 0.6128 -> 0.6362
+in two refinements; bunny at the authors' count 0.5676 -> 0.5922 -> 0.6119.
 
 Conventions: grid units as in :mod:`.frame` (dual coordinates are multiples of 1/125 grid
 unit); the spots are the connected groups (through shared nodes) of hexes within ``band`` of

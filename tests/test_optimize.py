@@ -353,13 +353,14 @@ def test_after_cycle_can_end_the_run_after_a_polish_cycle():
     assert len(rep["cycles"]) >= 2  # the run sweeps again after its first polish
     seen = []
     same, rep_same = optimize_mesh(points, hexes, surface, sphere_project(1.0), opts,
-                                   after_cycle=lambda p: seen.append(p.copy()) is None and False)
+                                   after_cycle=lambda p, t: seen.append((p.copy(), t)) is None and False)
     assert np.array_equal(same, full) and rep_same["history"] == rep["history"]
     assert len(seen) == len(rep["cycles"]) - 1  # not after the last one (it stopped anyway)
-    assert scaled_jacobian(seen[0], hexes).min() == pytest.approx(rep["cycles"][0]["min_sj_after_polish"])
-    first, rep_first = optimize_mesh(points, hexes, surface, sphere_project(1.0), opts, after_cycle=lambda p: True)
+    assert scaled_jacobian(seen[0][0], hexes).min() == pytest.approx(rep["cycles"][0]["min_sj_after_polish"])
+    assert seen[0][1] == pytest.approx(rep["cycles"][0]["seconds"], abs=1e-3)
+    first, rep_first = optimize_mesh(points, hexes, surface, sphere_project(1.0), opts, after_cycle=lambda p, t: True)
     assert rep_first["stop_reason"] == STOP_HANDED_OVER and len(rep_first["cycles"]) == 1
-    assert np.array_equal(first, seen[0])
+    assert np.array_equal(first, seen[0][0])
     assert_report_consistent(rep_first, first, hexes, opts.target_sj)
 
 
