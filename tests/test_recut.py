@@ -100,6 +100,7 @@ def test_recut_lifts_the_bunnys_worst_spot(monkeypatch):
     from core import final
 
     monkeypatch.setattr(final, "MAX_RECUTS", 1)  # one re-cut is what lifts it (keeps the test ~3 min)
+    monkeypatch.setattr(final, "MAX_REFINEMENTS", 0)  # the re-cut alone (the refinements come first)
     surface = read_surface(SURFACES / "bunny_tri.raw")
     result = generate(surface, Settings(time_budget=3600.0))
     recuts = [a for a in assert_best_attempt_kept(result) if a["kind"] == "recut"]

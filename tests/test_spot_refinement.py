@@ -1,11 +1,16 @@
 """Octree refinement at the low spots (core/spot_refinement.py) and its use in the final stage."""
 
 import numpy as np
+import pytest
 
+from conftest import SURFACES
+from core.exchange import read_surface
 from core.frame import OctreeFrame
 from core.octree import build_octree_from_seeds
 from core.spot_refinement import coarse_leaves_of_spots, leaves_containing, match_points
-from test_recut import grid_hexes
+from core.pipeline import generate
+from core.settings import Settings
+from test_recut import assert_best_attempt_kept, grid_hexes
 
 
 def two_level_tree():
@@ -76,3 +81,21 @@ def test_a_refined_attempt_starts_from_the_previous_mesh_where_the_dual_points_s
     now_s = second.context.points_q[warm.core_node_dual[warm.partner]]
     assert len(warm.partner) == len(warm.points) - n_warm > 0
     assert all(was_s[k] == p for k, p in zip(map(tuple, now_s.tolist()), warm.points[n_warm:].tolist()))
+
+
+@pytest.mark.slow
+def test_refinement_lifts_glass2_past_its_face_template_spots():
+    """glass2 at default density: the first optimisation stalls on three spots of face
+    templates at a 7/8 level change (0.600 after its first cycle, 0.6025 after all of them
+    before the refinement existed); refining them is kept and lifts the minimum (0.636 with
+    numpy 2.4 / scipy 1.17 in the default 120 work seconds)."""
+    surface = read_surface(SURFACES / "glass2_tri.raw")
+    result = generate(surface, Settings())
+    attempts = assert_best_attempt_kept(result)
+    assert attempts[0]["kind"] == "refine" and attempts[0]["kept"], attempts
+    assert result.cell_data["scaled_jacobian"].min() >= 0.61
+    assert result.report["max_edge_ratio"] <= 10 and result.report["p99_edge_ratio"] <= 4
+    # the result and its report describe the refined octree, not the first one
+    from core.pipeline import octree_for
+
+    assert result.report["n_leaves"] == result.octree.n_leaves > octree_for(surface, Settings()).n_leaves
