@@ -73,6 +73,13 @@ MAX_RECUTS = 4
 MAX_REFINEMENTS = 2
 #: a re-cut or refinement runs only while this share of the optimiser's time budget is left
 RECUT_MIN_SHARE = 0.1
+#: a refinement runs (and the optimiser hands its budget over for one) only while at least
+#: this many work seconds per hex of the mesh are left: a converged refinement took 1.9-2.1
+#: ms per hex (glass2, bunny); budget-bound ones gained with 0.67-0.88 ms per hex, while the
+#: big meshes lost with less (bumpy_torus at the authors' count, 211k hexes, 0.13 ms per hex:
+#: 0.5614 -> 0.555; sphereInShell, 108k, 0.38 ms per hex: 0.628 -> 0.613; their re-cut or
+#: further cycles had no budget left)
+REFINE_WORK_PER_HEX = 5e-4
 
 
 def _compact(points, hexes):
@@ -146,7 +153,8 @@ def _improve(best, spent):
     (``kind``: "refine", "recut" or "resume"; ``min_sj``, ``kept``, ``optimiser_seconds``).
 
     Each round takes the first applicable of: an octree refinement of the spots that span a
-    level change (:mod:`.spot_refinement`); a re-cut of the worst spot's buffer hexes
+    level change (:mod:`.spot_refinement`; only while ``REFINE_WORK_PER_HEX`` work seconds per
+    hex are left); a re-cut of the worst spot's buffer hexes
     (:mod:`.recut`); when the best mesh's optimiser handed its budget over for a refinement,
     that optimisation resumed (warm, same core). An attempt runs warm with the budget left;
     the better mesh (min SJ) is kept, and a kind of attempt that does not raise the minimum is
@@ -164,7 +172,8 @@ def _improve(best, spent):
         if left < RECUT_MIN_SHARE * settings.time_budget:
             break
         step = None
-        if "refine" not in tried_out and count("refine") < MAX_REFINEMENTS:
+        if ("refine" not in tried_out and count("refine") < MAX_REFINEMENTS
+                and left >= REFINE_WORK_PER_HEX * len(best.hexes)):
             leaves = coarse_leaves_of_spots(best.context.octree, best.sj, best.hexes,
                                             _node_grid(best.context.points_q, best.core_node_dual, best.partner))
             if leaves.size:
@@ -384,8 +393,8 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
 
     ``hand_over``: the optimiser stops after a polish cycle that leaves low spots across a
     level change of the octree (stop reason ``"handed over"``) while at least
-    ``RECUT_MIN_SHARE`` of the whole budget is left: an octree refinement there
-    (:func:`_improve`) does more with it than further cycles.
+    ``RECUT_MIN_SHARE`` of the whole budget and ``REFINE_WORK_PER_HEX`` per hex are left: an
+    octree refinement there (:func:`_improve`) does more with it than further cycles.
 
     ``warm``: a previous :class:`_Attempt` (a re-cut): nodes it had start where it left them
     (see :func:`_warm_core_points`, :func:`_warm_surface_points`) and the relaxation is skipped (it would undo that optimisation).
@@ -424,8 +433,9 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
     node_grid = _node_grid(c.points_q, core_node_dual, layer.partner)
 
     def spots_across_levels(p, spent):
-        if time_budget - spent < RECUT_MIN_SHARE * c.settings.time_budget:
-            return False  # too little left for a refinement: cycle on
+        left = time_budget - spent
+        if left < max(RECUT_MIN_SHARE * c.settings.time_budget, REFINE_WORK_PER_HEX * len(layer.hexes)):
+            return False  # too little left for a refinement to pay off: cycle on
         sj = scaled_jacobian(p, layer.hexes)
         return coarse_leaves_of_spots(c.octree, sj, layer.hexes, node_grid).size > 0
 
