@@ -99,3 +99,27 @@ def test_refinement_lifts_glass2_past_its_face_template_spots():
     from core.pipeline import octree_for
 
     assert result.report["n_leaves"] == result.octree.n_leaves > octree_for(surface, Settings()).n_leaves
+
+
+def test_a_refinement_runs_only_while_the_budget_per_hex_allows(monkeypatch):
+    """``_improve`` refines the spots only while ``REFINE_WORK_PER_HEX`` work seconds per hex
+    are left; with less it goes on to the other attempts."""
+    from dataclasses import replace
+
+    from test_recut import _first_attempt
+
+    final, context, _, first = _first_attempt()
+    worst = first.hexes[np.argmin(first.sj)]
+    leaves = np.unique(leaves_containing(context.octree, final._node_grid(context.points_q, first.core_node_dual,
+                                                                          first.partner)[worst]))
+    monkeypatch.setattr(final, "coarse_leaves_of_spots", lambda *args, **kwargs: leaves)
+    monkeypatch.setattr(final, "MAX_REFINEMENTS", 1)
+    context = replace(context, settings=context.settings.with_(quality_target=0.95))  # not reached
+    first = replace(first, context=context)
+    budget = context.settings.time_budget  # the whole budget is left (spent = 0)
+    monkeypatch.setattr(final, "REFINE_WORK_PER_HEX", 0.9 * budget / len(first.hexes))
+    _, attempts = final._improve(first, 0.0)
+    assert attempts and attempts[0]["kind"] == "refine"
+    monkeypatch.setattr(final, "REFINE_WORK_PER_HEX", 1.1 * budget / len(first.hexes))
+    _, attempts = final._improve(first, 0.0)
+    assert all(a["kind"] != "refine" for a in attempts)
