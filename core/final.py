@@ -173,7 +173,7 @@ def _improve(best, spent):
             break
         step = None
         if ("refine" not in tried_out and count("refine") < MAX_REFINEMENTS
-                and left >= REFINE_WORK_PER_HEX * len(best.hexes)):
+                and _refinement_affordable(left, len(best.hexes), settings)):
             leaves = coarse_leaves_of_spots(best.context.octree, best.sj, best.hexes,
                                             _node_grid(best.context.points_q, best.core_node_dual, best.partner))
             if leaves.size:
@@ -202,6 +202,12 @@ def _improve(best, spent):
         else:
             tried_out.add(name)
     return best, attempts
+
+
+def _refinement_affordable(left, n_hexes, settings):
+    """Whether ``left`` work seconds pay for a refinement of a mesh of ``n_hexes``: at least
+    ``RECUT_MIN_SHARE`` of the budget and ``REFINE_WORK_PER_HEX`` per hex."""
+    return left >= max(RECUT_MIN_SHARE * settings.time_budget, REFINE_WORK_PER_HEX * n_hexes)
 
 
 def _warm_attempt(best, adds, left, name):
@@ -433,8 +439,7 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
     node_grid = _node_grid(c.points_q, core_node_dual, layer.partner)
 
     def spots_across_levels(p, spent):
-        left = time_budget - spent
-        if left < max(RECUT_MIN_SHARE * c.settings.time_budget, REFINE_WORK_PER_HEX * len(layer.hexes)):
+        if not _refinement_affordable(time_budget - spent, len(layer.hexes), c.settings):
             return False  # too little left for a refinement to pay off: cycle on
         sj = scaled_jacobian(p, layer.hexes)
         return coarse_leaves_of_spots(c.octree, sj, layer.hexes, node_grid).size > 0
