@@ -21,7 +21,8 @@ from .errors import HexMeshError
 from .settings import STAGES, Settings
 
 #: Settings fields set from the option of the same name (``None``: keep the default).
-SETTINGS_OPTIONS = ("resolution", "cell_size", "target_hexes", "max_refinement", "quality_target", "time_budget", "seed")
+SETTINGS_OPTIONS = ("resolution", "cell_size", "target_hexes", "max_refinement", "quality_target", "time_budget",
+                    "max_deviation", "seed")
 
 #: The one-line message of a MemoryError (after ``error: ``).
 OUT_OF_MEMORY = "out of memory; lower the density (--resolution, --cell-size or --target-hexes)"
@@ -33,7 +34,7 @@ def add_mesh_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
     ``input`` and ``-o/--output`` (required), the format options ``--element-type``,
     ``--msh-version`` and ``--binary``, ``--stage``, ``--report``, one of ``--resolution`` /
     ``--cell-size`` / ``--target-hexes``, ``--max-refinement``, ``--quality-target``,
-    ``--time-budget``, ``--seed``, ``--force`` and ``-q/--quiet``. Used by ``python -m core mesh``
+    ``--time-budget``, ``--max-deviation``, ``--seed``, ``--force`` and ``-q/--quiet``. Used by ``python -m core mesh``
     and by the Blender command, so both accept exactly the same options.
     """
     m = parser
@@ -55,6 +56,9 @@ def add_mesh_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
     m.add_argument("--time-budget", type=float,
                    help="optimisation budget in work seconds (counted work, about a wall second on the "
                    "reference machine: results do not depend on the machine's load)")
+    m.add_argument("--max-deviation", type=float,
+                   help="largest distance of the mesh boundary from the surface, as a share of the bounding-box "
+                   "diagonal: the octree is refined where the mesh deviates more (default 0.005; 0: off)")
     m.add_argument("--seed", type=int, help="random seed (default 0)")
     m.add_argument("--binary", action="store_true", help="binary output (VTK legacy, Gmsh 4.1)")
     m.add_argument("--force", action="store_true", help="overwrite an existing output file")

@@ -12,11 +12,24 @@
    left the final min SJ unchanged (bone 0.596 vs 0.595, kitten 0.535 vs 0.532, bunny 0.545 vs
    0.543 at the authors' counts) while costing 3-44 s (bunny at default density: 44 s);
 7. Jacobian-controlled optimisation with a monotone min-SJ guarantee (:mod:`.optimize`);
-8. improvement attempts (:func:`_improve`) while the quality target is not reached and at
-   least ``RECUT_MIN_SHARE`` of the optimiser's time budget is left, each warm (nodes the
-   previous mesh had start at their optimised positions, no relaxation) with the time left,
-   the better mesh (min SJ) kept; a kind of attempt that does not raise the minimum is not
-   tried again:
+8. improvement attempts (:func:`_improve`) while the mesh deviates from the surface by more
+   than ``settings.max_deviation`` or the quality target is not reached, and at least
+   ``RECUT_MIN_SHARE`` of the optimiser's time budget is left, each warm (nodes the previous
+   mesh had start at their optimised positions, no relaxation) with the time left; a kind of
+   attempt that does not gain is not tried again:
+
+   * **fit refinement** (:mod:`.fit_refinement`, first, at most ``MAX_FIT_REFINEMENTS``):
+     the leaves holding the boundary and surface samples farther than ``FIT_MARGIN`` of the
+     bound are split and the mesh rebuilt as for the spot refinement below; the attempts
+     below then run on the refined mesh, and that branch is kept when it lowers the deviation
+     at a cost of at most ``FIT_SJ_ALLOWANCE`` min SJ. The deviation is measured on the
+     finished mesh, not predicted: refining before the optimisation where the buffer layer is
+     too far (tried on eight) took the deviation there from 0.52% to 0.40% of the diagonal,
+     but the optimisation moved it back to 0.516%. Measured: eight at default density 0.60%
+     -> 0.41% (min SJ 0.672 -> 0.636, 3,736 -> 8,558 hexes), the bunny at the authors' count
+     0.71% -> 0.39% (0.612 -> 0.609, 22,954 -> 23,515 hexes);
+   * the quality attempts below, the better mesh (min SJ, and within the deviation bound when
+     the previous one was) kept:
 
    * **octree refinement at the low spots** (:mod:`.spot_refinement`, at most
      ``MAX_REFINEMENTS``): where the hexes within 0.005 of the minimum form spots across a
@@ -54,6 +67,7 @@ from .clearing import keep_mask
 from .distance import TriangleSurfaceDistance
 from .dual import Q_PER_GRID, build_dual
 from .errors import SurfaceError
+from .fit_refinement import deviation_samples, far_leaves, surface_diagonal
 from .octree import split_leaves
 from .optimize import STOP_HANDED_OVER, OptimizeOptions, optimize_mesh
 from .quality import scaled_jacobian
@@ -80,6 +94,14 @@ RECUT_MIN_SHARE = 0.1
 #: 0.5614 -> 0.555; sphereInShell, 108k, 0.38 ms per hex: 0.628 -> 0.613; their re-cut or
 #: further cycles had no budget left)
 REFINE_WORK_PER_HEX = 5e-4
+#: octree refinements where the mesh deviates from the surface by more than
+#: ``settings.max_deviation`` (:mod:`.fit_refinement`)
+MAX_FIT_REFINEMENTS = 2
+#: such a refinement splits the leaves holding the samples farther than this share of the
+#: bound (the optimisation of the new mesh moves its surface nodes again)
+FIT_MARGIN = 0.8
+#: a fit refinement is kept when it lowers the deviation and costs at most this much min SJ
+FIT_SJ_ALLOWANCE = 0.05
 
 
 def _compact(points, hexes):
@@ -147,32 +169,72 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
 
 
 def _improve(best, spent):
-    """Octree refinements, re-cuts and a resumed optimisation of the low spots while the
-    quality target is not reached and at least ``RECUT_MIN_SHARE`` of the optimiser budget is
-    left; returns ``(best, attempts)``, one report dict per attempt in the order they ran
-    (``kind``: "refine", "recut" or "resume"; ``min_sj``, ``kept``, ``optimiser_seconds``).
+    """Octree refinements where the mesh is too far from the surface, then refinements, re-cuts
+    and a resumed optimisation of the low spots; returns ``(best, attempts)``, one report dict
+    per attempt in the order they ran (``kind``: "fit", "refine", "recut" or "resume";
+    ``min_sj``, ``kept``, ``optimiser_seconds``, ``deviation`` in input units; the attempts
+    made on a fit refinement's mesh follow it with ``branch: "fit"``, and the fit entry's
+    ``kept`` says whether that branch's best mesh was kept).
 
-    Each round takes the first applicable of: an octree refinement of the spots that span a
-    level change (:mod:`.spot_refinement`; only while ``REFINE_WORK_PER_HEX`` work seconds per
-    hex are left); a re-cut of the worst spot's buffer hexes
-    (:mod:`.recut`); when the best mesh's optimiser handed its budget over for a refinement,
-    that optimisation resumed (warm, same core). An attempt runs warm with the budget left;
-    the better mesh (min SJ) is kept, and a kind of attempt that does not raise the minimum is
-    not tried again (at most ``MAX_REFINEMENTS`` / ``MAX_RECUTS``).
+    While the deviation from the surface (two-sided, :mod:`.fit_refinement`) exceeds
+    ``settings.max_deviation`` of the bounding-box diagonal, the leaves holding the samples
+    beyond ``FIT_MARGIN`` of that bound are split (at most ``MAX_FIT_REFINEMENTS``) and the
+    refined mesh improved by the attempts below on its own (a refinement along a fillet puts
+    2:1 level changes next to the surface, which the spot refinement then lifts: eight at
+    default density 0.60% -> 0.42%, min SJ 0.578 before that step); the refined branch is kept
+    when it lowers the deviation at a cost of at most ``FIT_SJ_ALLOWANCE`` min SJ.
+
+    While the quality target is not reached and at least ``RECUT_MIN_SHARE`` of the optimiser
+    budget is left, each round takes the first applicable of: an octree refinement of the
+    spots that span a level change (:mod:`.spot_refinement`; only while
+    ``REFINE_WORK_PER_HEX`` work seconds per hex are left); a re-cut of the worst spot's
+    buffer hexes (:mod:`.recut`); when the best mesh's optimiser handed its budget over for a
+    refinement, that optimisation resumed (warm, same core). An attempt runs warm with the
+    budget left; the better mesh (min SJ, and not beyond the deviation bound when it was
+    within) is kept, and a kind of attempt that does not raise the minimum is not tried again
+    (at most ``MAX_REFINEMENTS`` / ``MAX_RECUTS``).
     """
+    best, attempts, _ = _improve_from(best, spent, allow_fit=True)
+    return best, attempts
+
+
+def _improve_from(best, spent, allow_fit):
+    """:func:`_improve` from ``best`` with ``spent`` optimiser work seconds used; fit
+    refinements only when ``allow_fit``. Returns ``(best, attempts, spent)``."""
     settings, runner = best.context.settings, best.context.runner
+    bound = settings.max_deviation * surface_diagonal(best.context.surface)
     attempts = []
+
+    def deviation(attempt):
+        """(max deviation, samples, distances) of ``attempt``, input units (computed once)."""
+        if attempt.deviation is None:
+            samples, dists = deviation_samples(attempt.points, attempt.hexes, attempt.context.surface,
+                                               attempt.context.dist)
+            attempt.deviation = (float(dists.max()) if dists.size else 0.0, samples, dists)
+        return attempt.deviation
 
     def count(kind):
         return sum(a["kind"] == kind for a in attempts)
 
     tried_out = set()
-    while best.sj.min() < settings.quality_target:
+    while True:
+        needs_quality = best.sj.min() < settings.quality_target
+        needs_fit = (allow_fit and bound > 0 and "fit" not in tried_out and count("fit") < MAX_FIT_REFINEMENTS
+                     and deviation(best)[0] > bound)
+        if not (needs_quality or needs_fit):
+            break
         left = settings.time_budget - spent
         if left < RECUT_MIN_SHARE * settings.time_budget:
             break
         step = None
-        if ("refine" not in tried_out and count("refine") < MAX_REFINEMENTS
+        if needs_fit and _refinement_affordable(left, len(best.hexes), settings):
+            worst, samples, dists = deviation(best)
+            leaves = far_leaves(best.context.octree, samples, dists, FIT_MARGIN * bound)
+            if leaves.size:
+                hand_over = count("refine") < MAX_REFINEMENTS
+                step = ("fit", {"n_split_leaves": int(leaves.size), "deviation_before": worst},
+                        lambda: _refined_attempt(best, leaves, left, hand_over=hand_over, name="fit"))
+        if (step is None and needs_quality and "refine" not in tried_out and count("refine") < MAX_REFINEMENTS
                 and _refinement_affordable(left, len(best.hexes), settings)):
             leaves = coarse_leaves_of_spots(best.context.octree, best.sj, best.hexes,
                                             _node_grid(best.context.points_q, best.core_node_dual, best.partner))
@@ -180,28 +242,49 @@ def _improve(best, spent):
                 last = count("refine") + 1 == MAX_REFINEMENTS
                 step = ("refine", {"n_split_leaves": int(leaves.size)},
                         lambda: _refined_attempt(best, leaves, left, hand_over=not last))
-        if step is None and "recut" not in tried_out and count("recut") < MAX_RECUTS:
+        if step is None and needs_quality and "recut" not in tried_out and count("recut") < MAX_RECUTS:
             adds = recut_additions(best.sj, best.hexes, best.n_core, best.quad_owner, best.core_dual_index,
                                    best.context.hexes, best.core_mask)
             if adds.size:
                 step = ("recut", {"n_added": int(adds.size)}, lambda: _warm_attempt(best, adds, left, "recut"))
-        if step is None and "resume" not in tried_out and best.optimisation["stop_reason"] == STOP_HANDED_OVER:
+        if (step is None and needs_quality and "resume" not in tried_out
+                and best.optimisation["stop_reason"] == STOP_HANDED_OVER):
             step = ("resume", {}, lambda: _warm_attempt(best, np.zeros(0, np.int64), left, "resume"))
         if step is None:
+            if needs_fit:  # nothing to split (or no budget for it): the fit is what it is
+                tried_out.add("fit")
+                continue
             break
         name, entry, run = step
         t0 = time.perf_counter()
         attempt = run()
         runner.seconds[name] = round(runner.seconds.get(name, 0.0) + time.perf_counter() - t0, 4)
         spent += attempt.optimisation["seconds"]
-        improved = attempt.sj.min() > best.sj.min()
-        attempts.append({"kind": name, **entry, "min_sj": float(attempt.sj.min()), "kept": bool(improved),
-                         "optimiser_seconds": attempt.optimisation["seconds"]})
+        branch = []
+        if name == "fit":
+            fitted = attempt
+            if deviation(attempt)[0] < deviation(best)[0]:  # the refined mesh's own low spots
+                attempt, branch, spent = _improve_from(attempt, spent, allow_fit=False)
+            improved = (deviation(attempt)[0] < deviation(best)[0]
+                        and attempt.sj.min() >= best.sj.min() - FIT_SJ_ALLOWANCE)
+            attempt_sj, attempt_seconds = fitted.sj.min(), fitted.optimisation["seconds"]
+        else:
+            attempt_sj, attempt_seconds = attempt.sj.min(), attempt.optimisation["seconds"]
+            improved = attempt.sj.min() > best.sj.min() and (
+                bound <= 0 or deviation(attempt)[0] <= max(bound, deviation(best)[0]))
+        entry = {"kind": name, **entry, "min_sj": float(attempt_sj), "kept": bool(improved),
+                 "optimiser_seconds": attempt_seconds}
+        if bound > 0:
+            entry["deviation"] = deviation(fitted if name == "fit" else attempt)[0]
+        attempts.append(entry)
+        attempts.extend(dict(a, branch="fit") for a in branch)
         if improved:
             best = attempt
+            if name == "fit":  # the branch has run the quality attempts on it already
+                tried_out |= {"refine", "recut", "resume"}
         else:
             tried_out.add(name)
-    return best, attempts
+    return best, attempts, spent
 
 
 def _refinement_affordable(left, n_hexes, settings):
@@ -218,12 +301,12 @@ def _warm_attempt(best, adds, left, name):
     return _mesh_from_core(best.context, core_in, left, _untimed(best.context.runner, name), name, warm=best)
 
 
-def _refined_attempt(best, leaves, left, hand_over=False):
+def _refined_attempt(best, leaves, left, hand_over=False, name="refine"):
     """The octree of ``best`` with ``leaves`` split (:func:`_refined_context`), meshed warm
-    with ``left`` work seconds."""
-    timed = _untimed(best.context.runner, "refine")
+    with ``left`` work seconds (progress and timing as the stage ``name``)."""
+    timed = _untimed(best.context.runner, name)
     context, cleared = _refined_context(best.context, leaves, timed)
-    return _mesh_from_core(context, cleared, left, timed, "refine", warm=_warm_in(best, context), hand_over=hand_over)
+    return _mesh_from_core(context, cleared, left, timed, name, warm=_warm_in(best, context), hand_over=hand_over)
 
 
 def _refined_context(c, leaves, timed):
@@ -258,7 +341,7 @@ def _warm_in(warm, context):
     partner = position[warm.partner]
     surface_kept = np.flatnonzero(partner >= 0)
     points = np.concatenate([warm.points[kept], warm.points[n_cp + surface_kept]])
-    return replace(warm, points=points, core_node_dual=new_idx[kept], partner=partner[surface_kept])
+    return replace(warm, points=points, core_node_dual=new_idx[kept], partner=partner[surface_kept], deviation=None)
 
 
 def _grid_q(octree, points):
@@ -327,6 +410,9 @@ class _Attempt:
     untangle: dict
     optimisation: dict
     context: _Context
+    #: (max, samples, distances) from :func:`.fit_refinement.deviation_samples`, input units,
+    #: once :func:`_improve` has measured it
+    deviation: tuple | None = None
 
 
 @dataclass

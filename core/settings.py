@@ -48,6 +48,10 @@ class Settings:
     #: at its budget gives the same mesh on a busy or slower machine (core.workclock; best mesh
     #: so far is returned)
     time_budget: float = 120.0
+    #: the boundary may deviate from the surface (two-sided Hausdorff distance) by at most this
+    #: share of the bounding-box diagonal; where the finished mesh deviates more, the octree is
+    #: refined there and the mesh rebuilt (final stage; 0 turns this off)
+    max_deviation: float = 0.005
     #: seed of every random choice (runs are deterministic)
     seed: int = 0
 
@@ -79,6 +83,8 @@ class Settings:
             raise ValueError(f"quality_target must be in (0, 1) (got {self.quality_target})")
         if not (self.time_budget > 0):
             raise ValueError(f"time_budget must be positive (got {self.time_budget})")
+        if not (0 <= self.max_deviation < 1):
+            raise ValueError(f"max_deviation must be in [0, 1) (got {self.max_deviation})")
         return self
 
     def with_(self, **changes) -> "Settings":

@@ -60,7 +60,7 @@ class HEXMESH_OT_generate(bpy.types.Operator):
         layout.prop(self, "density_mode")
         field = {"RESOLUTION": "resolution", "CELL_SIZE": "cell_size", "TARGET_HEXES": "target_hexes"}[self.density_mode]
         layout.prop(self, field)
-        for name in ("stage", "quality_target", "time_budget", "max_refinement", "curvature_angle",
+        for name in ("stage", "quality_target", "time_budget", "max_deviation", "max_refinement", "curvature_angle",
                      "thickness_cells", "margin_cells", "clearing", "clearance", "seed"):
             layout.prop(self, name)
 

@@ -58,6 +58,7 @@ SETTING_NAMES = (
     "stage",
     "quality_target",
     "time_budget",
+    "max_deviation",
     "max_refinement",
     "curvature_angle",
     "thickness_cells",
@@ -119,6 +120,12 @@ def settings_properties(skip_save=False):
                         "(best mesh so far is kept)",
             default=120.0, min=0.1, soft_max=3600.0, subtype="TIME_ABSOLUTE", unit="TIME_ABSOLUTE", options=opts,
         ),
+        "max_deviation": FloatProperty(
+            name="Max Deviation",
+            description="Largest distance of the mesh boundary from the surface, as a share of the bounding-box "
+                        "diagonal (0.005 = 0.5%): the octree is refined where the mesh deviates more (0: off)",
+            default=0.005, min=0.0, max=0.5, soft_max=0.05, precision=4, step=0.05, options=opts,
+        ),
         "max_refinement": IntProperty(
             name="Max Refinement", description="Levels of curvature/thickness refinement below the surface level",
             default=3, min=0, max=6, options=opts,
@@ -160,6 +167,7 @@ def settings_kwargs(props):
         "stage": props.stage,
         "quality_target": as_typed_float(props.quality_target),
         "time_budget": as_typed_float(props.time_budget),
+        "max_deviation": as_typed_float(props.max_deviation),
         "max_refinement": int(props.max_refinement),
         "curvature_angle": as_typed_float(props.curvature_angle),
         "thickness_cells": as_typed_float(props.thickness_cells),

@@ -31,6 +31,7 @@ class VIEW3D_PT_hexmesh(_HexMeshPanel, bpy.types.Panel):
         col.prop(settings, "stage")
         col.prop(settings, "quality_target")
         col.prop(settings, "time_budget")
+        col.prop(settings, "max_deviation")
 
         header, body = layout.panel("hexmesh_advanced", default_closed=True)
         header.label(text="Advanced")

@@ -214,7 +214,8 @@ def registration():
     expect_equal(bpy.types.HEXMESH_OT_generate.bl_options, {"REGISTER", "UNDO"}, "bl_options")
     props = bpy.ops.hexmesh.generate.get_rna_type().properties
     for name in mod("core.settings").Settings.field_names():
-        if name in ("resolution", "cell_size", "target_hexes", "stage", "quality_target", "time_budget", "seed"):
+        if name in ("resolution", "cell_size", "target_hexes", "stage", "quality_target", "time_budget", "max_deviation",
+                    "seed"):
             expect(name in props, f"operator lacks setting {name}")
 
 

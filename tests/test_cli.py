@@ -77,6 +77,7 @@ def test_output_in_input_units(tmp_path):
         (["mesh", "{tmp}/box.stl", "-o", "{tmp}/x.vtk", "--resolution", "0"], "resolution"),
         (["mesh", "{tmp}/box.stl", "-o", "{tmp}/nofolder/x.vtk"], "does not exist"),
         (["mesh", "{tmp}/box.stl", "-o", "{tmp}/x.vtk", "--quality-target", "1.5"], "quality_target"),
+        (["mesh", "{tmp}/box.stl", "-o", "{tmp}/x.vtk", "--max-deviation", "-0.1"], "max_deviation"),
         (["mesh", "{tmp}/box.stl", "-o", "{tmp}/x.msh", "--stage", "dual", "--report", "{tmp}/exists.vtk"], "report"),
     ],
 )
@@ -177,7 +178,7 @@ def test_shared_builder_gives_the_same_options():
     assert set(options) == {
         "input", ("-o", "--output"), ("--element-type",), ("--msh-version",), ("--stage",), ("--report",),
         ("--resolution",), ("--cell-size",), ("--target-hexes",), ("--max-refinement",), ("--quality-target",),
-        ("--time-budget",), ("--seed",), ("--binary",), ("--force",), ("-q", "--quiet"),
+        ("--time-budget",), ("--max-deviation",), ("--seed",), ("--binary",), ("--force",), ("-q", "--quiet"),
     }
     assert groups == [["cell_size", "resolution", "target_hexes"]]
     assert options[("-o", "--output")][4] is True
@@ -193,9 +194,11 @@ def test_shared_builder_gives_the_same_options():
 def test_settings_from_args():
     parser = core_cli.add_mesh_arguments(argparse.ArgumentParser())
     args = parser.parse_args(["in.stl", "-o", "out.inp", "--stage", "dual", "--cell-size", "0.5",
-                              "--max-refinement", "2", "--quality-target", "0.5", "--time-budget", "7", "--seed", "3"])
+                              "--max-refinement", "2", "--quality-target", "0.5", "--time-budget", "7", "--seed", "3",
+                              "--max-deviation", "0.002"])
     s = core_cli.settings_from_args(args)
     assert (s.stage, s.cell_size, s.max_refinement, s.quality_target, s.time_budget, s.seed) == ("dual", 0.5, 2, 0.5, 7.0, 3)
+    assert s.max_deviation == 0.002
     assert s.resolution == Settings().resolution and s.target_hexes is None
     with pytest.raises(ValueError, match="quality_target"):
         core_cli.settings_from_args(parser.parse_args(["in.stl", "-o", "o.vtk", "--quality-target", "1.5"]))

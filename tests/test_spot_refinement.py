@@ -114,7 +114,7 @@ def test_a_refinement_runs_only_while_the_budget_per_hex_allows(monkeypatch):
                                                                           first.partner)[worst]))
     monkeypatch.setattr(final, "coarse_leaves_of_spots", lambda *args, **kwargs: leaves)
     monkeypatch.setattr(final, "MAX_REFINEMENTS", 1)
-    context = replace(context, settings=context.settings.with_(quality_target=0.95))  # not reached
+    context = replace(context, settings=context.settings.with_(quality_target=0.95, max_deviation=0.0))  # not reached
     first = replace(first, context=context)
     budget = context.settings.time_budget  # the whole budget is left (spent = 0)
     monkeypatch.setattr(final, "REFINE_WORK_PER_HEX", 0.9 * budget / len(first.hexes))

@@ -1,0 +1,104 @@
+"""Octree refinement where the mesh deviates from the surface (core/fit_refinement.py) and its
+use in the final stage."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from conftest import SURFACES
+from core.exchange import read_surface
+from core.fit_refinement import deviation_samples, far_leaves, surface_diagonal
+from core.frame import OctreeFrame
+from core.hausdorff import hausdorff
+from core.octree import build_octree_from_seeds
+from core.pipeline import generate
+from core.settings import Settings
+
+
+def test_deviation_samples_give_the_two_sided_hausdorff_distance():
+    from test_recut import _first_attempt
+
+    _, context, _, first = _first_attempt()
+    samples, distances = deviation_samples(first.points, first.hexes, context.surface, context.dist)
+    assert samples.shape == (distances.size, 3) and distances.min() >= 0
+    h = hausdorff(first.points, first.hexes, context.surface.vertices, context.surface.triangles)
+    assert np.isclose(distances.max(), h["max"], rtol=0, atol=1e-12)
+    assert np.isclose(distances.mean(), h["mean"], rtol=1e-12)
+    assert np.isclose(surface_diagonal(context.surface) * h["max_rel"], h["max"])
+
+
+def test_far_leaves_are_the_leaves_holding_the_far_samples():
+    # max_level 4 (root side 32 G), seeded at the origin and strongly balanced: level-4 leaves
+    # (side 2, the deepest) in [0, 8)^3, level 3 (side 4) in the rest of [0, 16)^3, level 2
+    # (side 8) elsewhere
+    frame = OctreeFrame(origin=np.zeros(3), unit=1.0, max_level=4)
+    tree = build_octree_from_seeds(frame, [0, 1, 2, 3], [[0, 0, 0]] * 4)
+    samples = np.array([[1.0, 1.0, 1.0],  # deepest level: cannot split
+                        [9.0, 1.0, 1.0],  # level 3, near
+                        [9.5, 1.5, 1.0],  # the same level-3 leaf, far
+                        [17.0, 1.0, 1.0],  # level 2, far
+                        [20.0, 20.0, 20.0],  # level 2, far
+                        [6.0, 6.0, 6.0]])  # deepest level, near
+    distances = np.array([5.0, 0.1, 1.5, 2.0, 3.0, 0.4])
+    leaves = far_leaves(tree, samples, distances, 1.0)
+    assert leaves.tolist() == sorted(leaves.tolist())
+    got = sorted(zip(tree.leaf_level[leaves].tolist(), map(tuple, tree.leaf_ijk[leaves].tolist())))
+    assert got == [(2, (2, 0, 0)), (2, (2, 2, 2)), (3, (2, 0, 0))]
+    assert far_leaves(tree, samples, distances, 10.0).size == 0
+
+
+def _sphere_first_attempt(**settings):
+    from test_recut import _first_attempt
+
+    final, context, _, first = _first_attempt()
+    context = replace(context, settings=context.settings.with_(**settings))
+    return final, replace(first, context=context)
+
+
+def test_a_fit_refinement_brings_the_mesh_closer_to_the_surface():
+    final, first = _sphere_first_attempt(time_budget=30.0)
+    surface = first.context.surface
+    before = deviation_samples(first.points, first.hexes, surface, first.context.dist)[1].max()
+    bound_rel = 0.7 * before / surface_diagonal(surface)
+    _, first = _sphere_first_attempt(time_budget=30.0, max_deviation=bound_rel)
+    best, attempts = final._improve(first, 0.0)
+    assert attempts and attempts[0]["kind"] == "fit" and attempts[0]["n_split_leaves"] > 0
+    assert np.isclose(attempts[0]["deviation_before"], before)
+    assert attempts[0]["deviation"] < before
+    after = deviation_samples(best.points, best.hexes, surface, best.context.dist)[1].max()
+    if attempts[0]["kept"]:
+        assert after < before and best.sj.min() >= first.sj.min() - final.FIT_SJ_ALLOWANCE
+        assert best.context.octree.n_leaves > first.context.octree.n_leaves
+        assert best.hexes.shape[0] > first.hexes.shape[0] and best.sj.min() > 0
+    else:
+        assert best is first
+    # within the bound, or with the rule off, nothing is refined for the fit
+    for max_deviation in (0.0, 2.0 * before / surface_diagonal(surface)):
+        _, first = _sphere_first_attempt(time_budget=30.0, max_deviation=max_deviation, quality_target=0.01)
+        best, attempts = final._improve(first, 0.0)
+        assert best is first and attempts == []
+
+
+def test_max_deviation_is_validated():
+    with pytest.raises(ValueError, match="max_deviation"):
+        Settings(max_deviation=-0.001).validated()
+    with pytest.raises(ValueError, match="max_deviation"):
+        Settings(max_deviation=1.0).validated()
+    assert Settings(max_deviation=0.0).validated().max_deviation == 0.0
+
+
+@pytest.mark.slow
+def test_eight_at_default_density_fits_within_half_a_percent():
+    """eight at default density (3,736 hexes) deviates 0.60% of its diagonal from the surface
+    at the rounded rims of its flat faces; the fit refinement splits the leaves there and the
+    spot refinements lift the level changes it makes (0.414%, min SJ 0.636 with numpy 2.4 /
+    scipy 1.17; the authors' 0.61 at 25,264 hexes)."""
+    surface = read_surface(SURFACES / "eight_tri.raw")
+    result = generate(surface, Settings())
+    attempts = result.report["final"]["attempts"]
+    assert attempts[0]["kind"] == "fit" and attempts[0]["kept"], attempts
+    h = hausdorff(result.points, result.hexes, surface.vertices, surface.triangles)
+    assert h["max_rel"] <= 0.005
+    assert result.cell_data["scaled_jacobian"].min() >= 0.61
+    assert result.report["max_edge_ratio"] <= 10 and result.report["p99_edge_ratio"] <= 4
