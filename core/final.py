@@ -172,7 +172,8 @@ def _improve(best, spent):
     """Octree refinements where the mesh is too far from the surface, then refinements, re-cuts
     and a resumed optimisation of the low spots; returns ``(best, attempts)``, one report dict
     per attempt in the order they ran (``kind``: "fit", "refine", "recut" or "resume";
-    ``min_sj``, ``kept``, ``optimiser_seconds``, ``deviation`` in input units; the attempts
+    ``min_sj``, ``kept``, ``optimiser_seconds``; ``deviation`` in input units where it was
+    measured: fit refinements and attempts that raised the minimum; the attempts
     made on a fit refinement's mesh follow it with ``branch: "fit"``, and the fit entry's
     ``kept`` says whether that branch's best mesh was kept).
 
@@ -274,8 +275,9 @@ def _improve_from(best, spent, allow_fit):
                 bound <= 0 or deviation(attempt)[0] <= max(bound, deviation(best)[0]))
         entry = {"kind": name, **entry, "min_sj": float(attempt_sj), "kept": bool(improved),
                  "optimiser_seconds": attempt_seconds}
-        if bound > 0:
-            entry["deviation"] = deviation(fitted if name == "fit" else attempt)[0]
+        measured = fitted if name == "fit" else attempt
+        if measured.deviation is not None:  # measured only where a decision needed it
+            entry["deviation"] = measured.deviation[0]
         attempts.append(entry)
         attempts.extend(dict(a, branch="fit") for a in branch)
         if improved:

@@ -34,7 +34,7 @@ def deviation_samples(points, hexes, surface, surface_index):
     quads, _ = boundary_quads(hexes)
     mesh_samples = _samples(points, quads)
     to_surface = surface_index.closest_points(mesh_samples)[0]
-    surface_samples, to_mesh = surface_to_boundary(points, hexes, surface.vertices, surface.triangles)
+    surface_samples, to_mesh = surface_to_boundary(points, hexes, surface.vertices, surface.triangles, quads)
     return np.concatenate([mesh_samples, surface_samples]), np.concatenate([to_surface, to_mesh])
 
 

@@ -24,11 +24,12 @@ def _samples(points, faces):
     return np.concatenate([used, centres, mids])
 
 
-def surface_to_boundary(points, hexes, surface_vertices, surface_triangles):
+def surface_to_boundary(points, hexes, surface_vertices, surface_triangles, quads=None):
     """``(samples (n, 3), distances (n,))``: the surface samples (vertices, triangle centroids,
     edge midpoints) and their unsigned distance to the mesh boundary (its quads split into two
-    triangles each), input units."""
-    quads, _ = boundary_quads(hexes)
+    triangles each), input units. ``quads``: the boundary quads of ``hexes`` when known."""
+    if quads is None:
+        quads, _ = boundary_quads(hexes)
     tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
     samples = _samples(surface_vertices, surface_triangles)
     return samples, TriangleSurfaceDistance(points, tris).closest_points(samples)[0]
@@ -39,7 +40,7 @@ def hausdorff(points, hexes, surface_vertices, surface_triangles, surface_index=
     quads, _ = boundary_quads(hexes)
     surf = surface_index or TriangleSurfaceDistance(surface_vertices, surface_triangles)
     d1 = surf.closest_points(_samples(points, quads))[0]
-    _, d2 = surface_to_boundary(points, hexes, surface_vertices, surface_triangles)
+    _, d2 = surface_to_boundary(points, hexes, surface_vertices, surface_triangles, quads)
     diag = float(np.linalg.norm(surface_vertices.max(axis=0) - surface_vertices.min(axis=0)))
     both = np.concatenate([d1, d2])
     out = {
