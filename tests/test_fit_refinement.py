@@ -80,6 +80,28 @@ def test_a_fit_refinement_brings_the_mesh_closer_to_the_surface():
         assert best is first and attempts == []
 
 
+def test_a_quality_attempt_that_leaves_the_deviation_bound_is_not_kept(monkeypatch):
+    """A re-cut that raises the minimum is kept only while the mesh stays within the bound (or
+    no farther than before); the attempt here is the first mesh itself with its SJ raised by
+    0.01, once in place and once scaled by 1.05 about its centre (off the surface)."""
+    final, first = _sphere_first_attempt(time_budget=30.0)
+    surface = first.context.surface
+    before = deviation_samples(first.points, first.hexes, surface, first.context.dist)[1].max()
+    _, first = _sphere_first_attempt(time_budget=30.0, quality_target=0.99,
+                                     max_deviation=1.2 * before / surface_diagonal(surface))
+    centre = first.points.mean(axis=0)
+    monkeypatch.setattr(final, "MAX_REFINEMENTS", 0)
+    monkeypatch.setattr(final, "MAX_RECUTS", 1)
+    monkeypatch.setattr(final, "recut_additions", lambda *args: np.array([0]))
+    for scale, kept in ((1.0, True), (1.05, False)):
+        attempt = replace(first, points=centre + scale * (first.points - centre), sj=first.sj + 0.01)
+        monkeypatch.setattr(final, "_warm_attempt", lambda *args, attempt=attempt: attempt)
+        best, attempts = final._improve(replace(first), 0.0)
+        recuts = [a for a in attempts if a["kind"] == "recut"]
+        assert len(recuts) == 1 and recuts[0]["kept"] is kept, (scale, attempts)
+        assert (best is attempt) is kept
+
+
 def test_max_deviation_is_validated():
     with pytest.raises(ValueError, match="max_deviation"):
         Settings(max_deviation=-0.001).validated()
