@@ -102,6 +102,9 @@ MAX_FIT_REFINEMENTS = 2
 FIT_MARGIN = 0.8
 #: a fit refinement is kept when it lowers the deviation and costs at most this much min SJ
 FIT_SJ_ALLOWANCE = 0.05
+#: with ``settings.target_hexes``, an attempt is kept only while the mesh has at most this
+#: share more hexes than the target (or no more than the mesh it would replace)
+TARGET_HEXES_SLACK = 0.15
 
 
 def _compact(points, hexes):
@@ -173,9 +176,9 @@ def _improve(best, spent):
     and a resumed optimisation of the low spots; returns ``(best, attempts)``, one report dict
     per attempt in the order they ran (``kind``: "fit", "refine", "recut" or "resume";
     ``min_sj``, ``kept``, ``optimiser_seconds``; ``deviation`` in input units where it was
-    measured: fit refinements and attempts that raised the minimum; the attempts
-    made on a fit refinement's mesh follow it with ``branch: "fit"``, and the fit entry's
-    ``kept`` says whether that branch's best mesh was kept).
+    measured: fit refinements and attempts that raised the minimum; the attempts made on
+    a branch follow the attempt that started it with ``branch: "fit"`` or ``"refine"``, and
+    that entry's ``kept`` says whether the branch's best mesh was kept).
 
     While the deviation from the surface (two-sided, :mod:`.fit_refinement`) exceeds
     ``settings.max_deviation`` of the bounding-box diagonal, the leaves holding the samples
@@ -191,19 +194,25 @@ def _improve(best, spent):
     ``REFINE_WORK_PER_HEX`` work seconds per hex are left); a re-cut of the worst spot's
     buffer hexes (:mod:`.recut`); when the best mesh's optimiser handed its budget over for a
     refinement, that optimisation resumed (warm, same core). An attempt runs warm with the
-    budget left; the better mesh (min SJ, and not beyond the deviation bound when it was
-    within) is kept, and a kind of attempt that does not raise the minimum is not tried again
-    (at most ``MAX_REFINEMENTS`` / ``MAX_RECUTS``).
+    budget left; the better mesh (min SJ, not beyond the deviation bound when it was within,
+    and with ``target_hexes`` at most ``TARGET_HEXES_SLACK`` above the target count) is kept,
+    and a kind of attempt that does not raise the minimum is not tried again (at most
+    ``MAX_REFINEMENTS`` / ``MAX_RECUTS``). A refinement that is not better is explored
+    once, as a branch like the fit refinement's: its own spots are refined / re-cut with the
+    budget left and the branch's best mesh is kept if it is better (its first optimisation
+    is not its end state: glass2 at the authors' count 0.582 -> 0.615 -> 0.630 -> 0.638).
     """
-    best, attempts, _ = _improve_from(best, spent, allow_fit=True)
+    best, attempts, _ = _improve_from(best, spent, top_level=True)
     return best, attempts
 
 
-def _improve_from(best, spent, allow_fit):
+def _improve_from(best, spent, top_level):
     """:func:`_improve` from ``best`` with ``spent`` optimiser work seconds used; fit
-    refinements only when ``allow_fit``. Returns ``(best, attempts, spent)``."""
+    refinements and explored branches only when ``top_level`` (a branch is improved with
+    ``top_level=False``). Returns ``(best, attempts, spent)``."""
     settings, runner = best.context.settings, best.context.runner
     bound = settings.max_deviation * surface_diagonal(best.context.surface)
+    hex_limit = None if settings.target_hexes is None else (1 + TARGET_HEXES_SLACK) * settings.target_hexes
     attempts = []
 
     def deviation(attempt):
@@ -215,12 +224,23 @@ def _improve_from(best, spent, allow_fit):
         return attempt.deviation
 
     def count(kind):
-        return sum(a["kind"] == kind for a in attempts)
+        return sum(a["kind"] == kind and "branch" not in a for a in attempts)
+
+    def within_count(attempt, than):
+        """With ``target_hexes``: ``attempt`` stays within the count's slack or grows no more
+        than ``than``."""
+        return hex_limit is None or attempt.hexes.shape[0] <= max(hex_limit, than.hexes.shape[0])
+
+    def better(attempt, than):
+        """A higher minimum, within the count, and within the deviation bound when ``than``
+        was (or no farther than ``than``)."""
+        return (attempt.sj.min() > than.sj.min() and within_count(attempt, than)
+                and (bound <= 0 or deviation(attempt)[0] <= max(bound, deviation(than)[0])))
 
     tried_out = set()
     while True:
         needs_quality = best.sj.min() < settings.quality_target
-        needs_fit = (allow_fit and bound > 0 and "fit" not in tried_out and count("fit") < MAX_FIT_REFINEMENTS
+        needs_fit = (top_level and bound > 0 and "fit" not in tried_out and count("fit") < MAX_FIT_REFINEMENTS
                      and deviation(best)[0] > bound)
         if not (needs_quality or needs_fit):
             break
@@ -261,28 +281,29 @@ def _improve_from(best, spent, allow_fit):
         attempt = run()
         runner.seconds[name] = round(runner.seconds.get(name, 0.0) + time.perf_counter() - t0, 4)
         spent += attempt.optimisation["seconds"]
+        tried = attempt
         branch = []
+        if top_level and (name == "fit" and deviation(attempt)[0] < deviation(best)[0]
+                          or name == "refine" and not better(attempt, best) and within_count(attempt, best)):
+            # the refined mesh's own low spots: a refinement puts 2:1 level changes where it
+            # splits, which the next refinement lifts (glass2 at the authors' count: a
+            # refinement at 0.582, its branch 0.638)
+            attempt, branch, spent = _improve_from(attempt, spent, top_level=False)
         if name == "fit":
-            fitted = attempt
-            if deviation(attempt)[0] < deviation(best)[0]:  # the refined mesh's own low spots
-                attempt, branch, spent = _improve_from(attempt, spent, allow_fit=False)
-            improved = (deviation(attempt)[0] < deviation(best)[0]
+            improved = (deviation(attempt)[0] < deviation(best)[0] and within_count(attempt, best)
                         and attempt.sj.min() >= best.sj.min() - FIT_SJ_ALLOWANCE)
-            attempt_sj, attempt_seconds = fitted.sj.min(), fitted.optimisation["seconds"]
         else:
-            attempt_sj, attempt_seconds = attempt.sj.min(), attempt.optimisation["seconds"]
-            improved = attempt.sj.min() > best.sj.min() and (
-                bound <= 0 or deviation(attempt)[0] <= max(bound, deviation(best)[0]))
+            improved = better(attempt, best)
+        attempt_sj, attempt_seconds = tried.sj.min(), tried.optimisation["seconds"]
         entry = {"kind": name, **entry, "min_sj": float(attempt_sj), "kept": bool(improved),
                  "optimiser_seconds": attempt_seconds}
-        measured = fitted if name == "fit" else attempt
-        if measured.deviation is not None:  # measured only where a decision needed it
-            entry["deviation"] = measured.deviation[0]
+        if tried.deviation is not None:  # measured only where a decision needed it
+            entry["deviation"] = tried.deviation[0]
         attempts.append(entry)
-        attempts.extend(dict(a, branch="fit") for a in branch)
+        attempts.extend(dict(a, branch=name) for a in branch)
         if improved:
             best = attempt
-            if name == "fit":  # the branch has run the quality attempts on it already
+            if branch:  # the branch has run the quality attempts on it already
                 tried_out |= {"refine", "recut", "resume"}
         else:
             tried_out.add(name)
