@@ -123,3 +123,31 @@ def test_a_refinement_runs_only_while_the_budget_per_hex_allows(monkeypatch):
     monkeypatch.setattr(final, "REFINE_WORK_PER_HEX", 1.1 * budget / len(first.hexes))
     _, attempts = final._improve(first, 0.0)
     assert all(a["kind"] != "refine" for a in attempts)
+
+
+def test_a_refinement_that_is_not_better_is_explored_as_a_branch(monkeypatch):
+    """A refinement whose first optimisation ends below the best mesh is refined again on its
+    own (its new level changes are spots of their own); the branch's best is kept when it is
+    better than the best mesh, and not kept when it takes the count past ``target_hexes``'s
+    slack. The attempts here are the first mesh with its SJ shifted (-0.01, then +0.02)."""
+    from dataclasses import replace
+
+    from test_recut import _first_attempt
+
+    final, context, _, first = _first_attempt()
+    monkeypatch.setattr(final, "coarse_leaves_of_spots", lambda *args, **kwargs: np.array([0]))
+    monkeypatch.setattr(final, "recut_additions", lambda *args: np.zeros(0, dtype=np.int64))
+    n = first.hexes.shape[0]
+    for target_hexes, kept in ((None, True), (int(n / 1.15), False), (int((n + 20) / 1.15) + 1, True)):
+        settings = context.settings.with_(quality_target=0.95, max_deviation=0.0, target_hexes=target_hexes,
+                                          time_budget=30.0)
+        start = replace(first, context=replace(context, settings=settings))
+        worse = replace(start, sj=first.sj - 0.01)
+        bigger = replace(start, sj=np.concatenate([first.sj, first.sj[:20]]) + 0.02,
+                         hexes=np.concatenate([first.hexes, first.hexes[:20]]))
+        made = iter([worse, bigger])
+        monkeypatch.setattr(final, "_refined_attempt", lambda *args, **kwargs: next(made, worse))  # then: worse
+        best, attempts = final._improve(start, 0.0)
+        assert [(a["kind"], a.get("branch")) for a in attempts][:2] == [("refine", None), ("refine", "refine")]
+        assert attempts[0]["kept"] is kept and np.isclose(attempts[0]["min_sj"], first.sj.min() - 0.01)
+        assert (best is bigger) is kept and (best is start) is not kept
