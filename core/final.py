@@ -157,7 +157,7 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
                        shell_solid, settings, runner)
     best = _mesh_from_core(context, cleared, settings.time_budget, runner.timed, "optimise", hand_over=MAX_REFINEMENTS > 0)
     best, attempts = _improve(best, best.optimisation["seconds"])
-    runner.extra["final"] = {
+    final_report = {
         "n_core_hexes": best.n_core,
         "n_buffer_hexes": int(best.hexes.shape[0] - best.n_core),
         "n_solids": context.n_solids,
@@ -168,6 +168,13 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
         "optimisation": best.optimisation,
         "attempts": attempts,
     }
+    if settings.max_deviation > 0:  # usually measured already by the fit rule
+        worst, _, dists = runner.timed("deviation", _deviation, best)
+        diagonal = surface_diagonal(surface)
+        final_report["deviation"] = {"max": worst, "max_rel": worst / diagonal,
+                                     "mean_rel": float(dists.mean()) / diagonal if dists.size else 0.0,
+                                     "bound_rel": settings.max_deviation}
+    runner.extra["final"] = final_report
     return best.points, best.hexes, {"kind": best.kind.astype(np.int32)}, best.context.octree
 
 
@@ -215,13 +222,7 @@ def _improve_from(best, spent, top_level):
     hex_limit = None if settings.target_hexes is None else (1 + TARGET_HEXES_SLACK) * settings.target_hexes
     attempts = []
 
-    def deviation(attempt):
-        """(max deviation, samples, distances) of ``attempt``, input units (computed once)."""
-        if attempt.deviation is None:
-            samples, dists = deviation_samples(attempt.points, attempt.hexes, attempt.context.surface,
-                                               attempt.context.dist)
-            attempt.deviation = (float(dists.max()) if dists.size else 0.0, samples, dists)
-        return attempt.deviation
+    deviation = _deviation
 
     def count(kind):
         return sum(a["kind"] == kind and "branch" not in a for a in attempts)
@@ -308,6 +309,16 @@ def _improve_from(best, spent, top_level):
         else:
             tried_out.add(name)
     return best, attempts, spent
+
+
+def _deviation(attempt):
+    """``(max, samples, distances)``: the two-sided deviation of ``attempt`` from the surface
+    (:func:`.fit_refinement.deviation_samples`), input units; measured once per attempt."""
+    if attempt.deviation is None:
+        samples, dists = deviation_samples(attempt.points, attempt.hexes, attempt.context.surface,
+                                           attempt.context.dist)
+        attempt.deviation = (float(dists.max()) if dists.size else 0.0, samples, dists)
+    return attempt.deviation
 
 
 def _refinement_affordable(left, n_hexes, settings):

@@ -75,6 +75,10 @@ class VIEW3D_PT_hexmesh_result(_HexMeshPanel, bpy.types.Panel):
             below3 = 100.0 * (report.get("n_sj_below_0_3") or 0) / n_hexes
             below5 = 100.0 * (report.get("n_sj_below_0_5") or 0) / n_hexes
             col.label(text=f"Below 0.3: {below3:.2f} %   below 0.5: {below5:.2f} %")
+        deviation = (report.get("final") or {}).get("deviation")
+        if deviation:
+            col.label(text=f"Deviation from the surface: max {100 * float(deviation['max_rel']):.2f} % of the "
+                           f"diagonal (bound {100 * float(deviation['bound_rel']):.2f} %)")
         col.label(text=f"Run time: {float(report.get('seconds_total') or 0.0):.1f} s   stage: {report.get('stage', '?')}")
         counts = report.get("sj_histogram") or []
         if counts:

@@ -882,6 +882,14 @@ def panel_draw_headless():
         panel.draw(holder, bpy.context)
     bars = [c for c in log if c[0] == "progress"]
     expect(len(bars) == 11, f"histogram should have 11 rows, got {len(bars)}")
+    labels = [c[2].get("text", "") for c in log if c[0] == "label"]
+    expect(not any("Deviation" in t for t in labels), "a dual-stage cage shows no deviation")
+    bpy.ops.hexmesh.generate(stage="final", resolution=8, time_budget=2.0)
+    log.clear()
+    bpy.types.VIEW3D_PT_hexmesh_result.draw(holder, bpy.context)
+    labels = [c[2].get("text", "") for c in log if c[0] == "label"]
+    expect(any(t.startswith("Deviation from the surface: max ") and "(bound 0.50 %)" in t for t in labels),
+           f"no deviation line for a final cage: {labels}")
     bpy.context.window_manager.hexmesh_job.running = True
     log.clear()
     bpy.types.VIEW3D_PT_hexmesh.draw(holder, bpy.context)

@@ -102,6 +102,21 @@ def test_a_quality_attempt_that_leaves_the_deviation_bound_is_not_kept(monkeypat
         assert (best is attempt) is kept
 
 
+def test_the_report_gives_the_final_meshs_deviation():
+    from core.samples import icosphere
+    from core.surface import Surface
+
+    v, t = icosphere(1.0, 3)
+    surface = Surface.from_arrays(v, t)
+    result = generate(surface, Settings(resolution=10, time_budget=2.0))
+    h = hausdorff(result.points, result.hexes, surface.vertices, surface.triangles)
+    dev = result.report["final"]["deviation"]
+    assert np.isclose(dev["max"], h["max"], rtol=0, atol=1e-12) and np.isclose(dev["max_rel"], h["max_rel"])
+    assert np.isclose(dev["mean_rel"], h["mean_rel"]) and dev["bound_rel"] == 0.005
+    off = generate(surface, Settings(resolution=10, time_budget=2.0, max_deviation=0.0))
+    assert "deviation" not in off.report["final"]
+
+
 def test_max_deviation_is_validated():
     with pytest.raises(ValueError, match="max_deviation"):
         Settings(max_deviation=-0.001).validated()
