@@ -31,7 +31,13 @@ _STAGE_WEIGHTS = (
     ("restriction", 0.03),
     ("buffer_layer", 0.05),
     ("optimise", 0.15),
-    ("recut", 0.05),
+    # the improvement attempts after the first optimisation, in the order they usually run
+    # (a kind that runs again keeps the bar where it is: the bar never goes back)
+    ("fit", 0.04),
+    ("refine", 0.05),
+    ("recut", 0.04),
+    ("resume", 0.02),
+    ("deviation", 0.01),
     ("report", 0.02),
     ("cage", 0.05),
 )

@@ -432,6 +432,13 @@ def cancellation_and_worker():
     expect(job.wait(60) and job.result is not None and job.arrays is not None, f"threaded job failed: {job.error}")
     expect(fractions == sorted(fractions) and fractions[-1] == 1.0, "progress is not monotone up to 1")
     expect(not worker.running_jobs(), "finished job still registered")
+    events = []  # a final run with a fit refinement: the bar moves on through the attempts
+    job = worker.MeshingJob(v, t, Settings(resolution=8, time_budget=5.0, max_deviation=0.001),
+                            progress=lambda s, f, m: events.append((s, f))).run()
+    expect(job.result is not None, f"final job failed: {job.error}")
+    fit = [f for s, f in events if s == "fit"]
+    expect(fit and max(fit) > max(f for s, f in events if s == "optimise"), f"the bar stands still during the fit: {fit}")
+    expect([f for _, f in events] == sorted(f for _, f in events), "final progress is not monotone")
 
     job = worker.MeshingJob(v, t[:-1], settings).run()
     expect(job.error is not None and "open" in job.error.lower(), f"open surface error: {job.error}")
