@@ -192,7 +192,7 @@ def _improve(best, spent):
     beyond ``FIT_MARGIN`` of that bound are split (at most ``MAX_FIT_REFINEMENTS``) and the
     refined mesh improved by the attempts below on its own (a refinement along a fillet puts
     2:1 level changes next to the surface, which the spot refinement then lifts: eight at
-    default density 0.60% -> 0.42%, min SJ 0.578 before that step); the refined branch is kept
+    default density 0.60% -> 0.41%, min SJ 0.578 before that step); the refined branch is kept
     when it lowers the deviation at a cost of at most ``FIT_SJ_ALLOWANCE`` min SJ.
 
     While the quality target is not reached and at least ``RECUT_MIN_SHARE`` of the optimiser
@@ -222,8 +222,6 @@ def _improve_from(best, spent, top_level):
     hex_limit = None if settings.target_hexes is None else (1 + TARGET_HEXES_SLACK) * settings.target_hexes
     attempts = []
 
-    deviation = _deviation
-
     def count(kind):
         return sum(a["kind"] == kind and "branch" not in a for a in attempts)
 
@@ -236,13 +234,13 @@ def _improve_from(best, spent, top_level):
         """A higher minimum, within the count, and within the deviation bound when ``than``
         was (or no farther than ``than``)."""
         return (attempt.sj.min() > than.sj.min() and within_count(attempt, than)
-                and (bound <= 0 or deviation(attempt)[0] <= max(bound, deviation(than)[0])))
+                and (bound <= 0 or _deviation(attempt)[0] <= max(bound, _deviation(than)[0])))
 
     tried_out = set()
     while True:
         needs_quality = best.sj.min() < settings.quality_target
         needs_fit = (top_level and bound > 0 and "fit" not in tried_out and count("fit") < MAX_FIT_REFINEMENTS
-                     and deviation(best)[0] > bound)
+                     and _deviation(best)[0] > bound)
         if not (needs_quality or needs_fit):
             break
         left = settings.time_budget - spent
@@ -250,7 +248,7 @@ def _improve_from(best, spent, top_level):
             break
         step = None
         if needs_fit and _refinement_affordable(left, len(best.hexes), settings):
-            worst, samples, dists = deviation(best)
+            worst, samples, dists = _deviation(best)
             leaves = far_leaves(best.context.octree, samples, dists, FIT_MARGIN * bound)
             if leaves.size:
                 hand_over = count("refine") < MAX_REFINEMENTS
@@ -284,14 +282,14 @@ def _improve_from(best, spent, top_level):
         spent += attempt.optimisation["seconds"]
         tried = attempt
         branch = []
-        if top_level and (name == "fit" and deviation(attempt)[0] < deviation(best)[0]
+        if top_level and (name == "fit" and _deviation(attempt)[0] < _deviation(best)[0]
                           or name == "refine" and not better(attempt, best) and within_count(attempt, best)):
             # the refined mesh's own low spots: a refinement puts 2:1 level changes where it
             # splits, which the next refinement lifts (glass2 at the authors' count: a
             # refinement at 0.582, its branch 0.638)
             attempt, branch, spent = _improve_from(attempt, spent, top_level=False)
         if name == "fit":
-            improved = (deviation(attempt)[0] < deviation(best)[0] and within_count(attempt, best)
+            improved = (_deviation(attempt)[0] < _deviation(best)[0] and within_count(attempt, best)
                         and attempt.sj.min() >= best.sj.min() - FIT_SJ_ALLOWANCE)
         else:
             improved = better(attempt, best)
