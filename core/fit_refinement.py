@@ -14,9 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .hausdorff import _samples, surface_to_boundary
+from .hausdorff import two_sided_distances
 from .spot_refinement import leaves_containing
-from .topology import boundary_quads
 
 
 def surface_diagonal(surface) -> float:
@@ -31,11 +30,9 @@ def deviation_samples(points, hexes, surface, surface_index):
     :class:`.distance.TriangleSurfaceDistance` of ``surface``), then the surface's samples with
     their distance to the mesh boundary. ``distances.max()`` is the two-sided Hausdorff
     distance :func:`core.hausdorff.hausdorff` reports."""
-    quads, _ = boundary_quads(hexes)
-    mesh_samples = _samples(points, quads)
-    to_surface = surface_index.closest_points(mesh_samples)[0]
-    surface_samples, to_mesh = surface_to_boundary(points, hexes, surface.vertices, surface.triangles, quads)
-    return np.concatenate([mesh_samples, surface_samples]), np.concatenate([to_surface, to_mesh])
+    samples, distances, _ = two_sided_distances(points, hexes, surface.vertices, surface.triangles,
+                                                surface_index)
+    return samples, distances
 
 
 def far_leaves(octree, samples, distances, threshold) -> np.ndarray:

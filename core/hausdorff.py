@@ -15,7 +15,9 @@ from .distance import TriangleSurfaceDistance
 from .topology import boundary_quads
 
 
-def _samples(points, faces):
+def face_samples(points, faces):
+    """``(n, 3)`` sample points of a polygon set (triangles or quads, ``faces`` (m, k)): its
+    used vertices, face centres and unique edge midpoints, in ``points``' units."""
     centres = points[faces].mean(axis=1)
     e = np.sort(np.stack([faces, np.roll(faces, -1, axis=1)], axis=-1).reshape(-1, 2), axis=1)
     e = np.unique(e, axis=0)
@@ -31,23 +33,34 @@ def surface_to_boundary(points, hexes, surface_vertices, surface_triangles, quad
     if quads is None:
         quads, _ = boundary_quads(hexes)
     tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
-    samples = _samples(surface_vertices, surface_triangles)
+    samples = face_samples(surface_vertices, surface_triangles)
     return samples, TriangleSurfaceDistance(points, tris).closest_points(samples)[0]
+
+
+def two_sided_distances(points, hexes, surface_vertices, surface_triangles, surface_index=None):
+    """``(samples (n, 3), distances (n,), n_mesh)``, input units: first the mesh boundary's
+    samples (:func:`face_samples` of its quads) with their unsigned distance to the surface
+    (``surface_index``, a :class:`.distance.TriangleSurfaceDistance` of it, built when None),
+    then the surface's samples with their distance to the boundary; ``n_mesh`` is the number of
+    boundary samples. ``distances.max()`` is the two-sided Hausdorff distance."""
+    quads, _ = boundary_quads(hexes)
+    surf = surface_index or TriangleSurfaceDistance(surface_vertices, surface_triangles)
+    mesh_samples = face_samples(points, quads)
+    to_surface = surf.closest_points(mesh_samples)[0]
+    surface_samples, to_mesh = surface_to_boundary(points, hexes, surface_vertices, surface_triangles, quads)
+    return (np.concatenate([mesh_samples, surface_samples]), np.concatenate([to_surface, to_mesh]),
+            mesh_samples.shape[0])
 
 
 def hausdorff(points, hexes, surface_vertices, surface_triangles, surface_index=None) -> dict:
     """``{"max", "mean", "mesh_to_surface_max", "surface_to_mesh_max", "max_rel", "mean_rel"}``."""
-    quads, _ = boundary_quads(hexes)
-    surf = surface_index or TriangleSurfaceDistance(surface_vertices, surface_triangles)
-    d1 = surf.closest_points(_samples(points, quads))[0]
-    _, d2 = surface_to_boundary(points, hexes, surface_vertices, surface_triangles, quads)
+    _, both, n_mesh = two_sided_distances(points, hexes, surface_vertices, surface_triangles, surface_index)
     diag = float(np.linalg.norm(surface_vertices.max(axis=0) - surface_vertices.min(axis=0)))
-    both = np.concatenate([d1, d2])
     out = {
         "max": float(both.max()),
         "mean": float(both.mean()),
-        "mesh_to_surface_max": float(d1.max()),
-        "surface_to_mesh_max": float(d2.max()),
+        "mesh_to_surface_max": float(both[:n_mesh].max()),
+        "surface_to_mesh_max": float(both[n_mesh:].max()),
     }
     out["max_rel"] = out["max"] / diag
     out["mean_rel"] = out["mean"] / diag
