@@ -182,7 +182,7 @@ def _improve(best, spent):
     """Octree refinements where the mesh is too far from the surface, then refinements, re-cuts
     and a resumed optimisation of the low spots; returns ``(best, attempts)``, one report dict
     per attempt in the order they ran (``kind``: "fit", "refine", "recut" or "resume";
-    ``min_sj``, ``kept``, ``optimiser_seconds``; ``deviation`` in input units where it was
+    ``min_sj``, ``n_hexes`` (of the attempt's mesh), ``kept``, ``optimiser_seconds``; ``deviation`` in input units where it was
     measured: fit refinements and attempts that raised the minimum; the attempts made on
     a branch follow the attempt that started it with ``branch: "fit"`` or ``"refine"``, and
     that entry's ``kept`` says whether the branch's best mesh was kept).
@@ -294,8 +294,8 @@ def _improve_from(best, spent, top_level):
         else:
             improved = better(attempt, best)
         attempt_sj, attempt_seconds = tried.sj.min(), tried.optimisation["seconds"]
-        entry = {"kind": name, **entry, "min_sj": float(attempt_sj), "kept": bool(improved),
-                 "optimiser_seconds": attempt_seconds}
+        entry = {"kind": name, **entry, "min_sj": float(attempt_sj), "n_hexes": int(tried.hexes.shape[0]),
+                 "kept": bool(improved), "optimiser_seconds": attempt_seconds}
         if tried.deviation is not None:  # measured only where a decision needed it
             entry["deviation"] = tried.deviation[0]
         attempts.append(entry)

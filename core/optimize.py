@@ -84,7 +84,12 @@ A *sweep* is one step of the driver; ``report["history"]`` holds the min SJ afte
    over as soon as they slow down (min SJ up by less than ``polish_gain`` over the last
    ``polish_window`` quality sweeps) or when their share of the budget (``1 - polish_share``)
    is spent. Measured (bunny at the authors' count, 22k hexes): the polish reaches the same
-   0.5676 from 8 sweeps as from 45, in 26 s instead of 67 s.
+   0.5676 from 8 sweeps as from 45, in 26 s instead of 67 s. ``polish_gain`` 0.02 (was
+   0.005; a hand-over usually after the 4th sweep of a cycle) leaves more of the final
+   stage's budget to its refinements at the low spots: at default density on 13 shared models
+   the final min SJ rose by 0.0065 on average (glass2 0.613 -> 0.638, bone 0.629 -> 0.662,
+   fertility 0.582 -> 0.610, airplane1 0.597 -> 0.615; eight 0.647 -> 0.632, sphereInShell
+   0.662 -> 0.655; 6 up, 7 down, most by less than 0.003); 0.05 gave +0.003.
 5. **Cycles**: after the polish, while time is left and the last cycle raised the min SJ by
    at least ``cycle_gain``, the sweeps start again from the polished state (they redistribute
    the neighbours of the floor hexes) and hand over to the polish again. Measured at default
@@ -246,7 +251,7 @@ class OptimizeOptions:
     polish_share: float = 0.5
     polish_edge_ratio: float = 8.0
     polish_window: int = 3
-    polish_gain: float = 0.005
+    polish_gain: float = 0.02
     cycle_gain: float = 1e-3
 
     @property

@@ -90,6 +90,7 @@ def assert_best_attempt_kept(result):
     assert kept == sorted(kept) and len(set(kept)) == len(kept)
     if kept:
         assert np.isclose(final_sj, kept[-1])
+        assert any(a["n_hexes"] == result.hexes.shape[0] for a in attempts if a["kept"])
     assert all(a["min_sj"] <= final_sj for a in attempts if not a["kept"])
     assert np.isclose(result.report["final"]["optimisation"]["min_sj_after"], final_sj)
     return attempts
