@@ -112,6 +112,22 @@ def thin_feature_warnings(surface, octree, max_regions=5) -> list:
     return out
 
 
+def deviation_warnings(final_report: dict, settings: Settings) -> list:
+    """A warning when the final mesh stays farther from the surface than
+    ``settings.max_deviation`` (the fit refinement had no budget left, or splitting did not
+    bring it within): ``final_report`` is ``report["final"]``; the deviation is two-sided, as
+    a share of the surface's bounding-box diagonal."""
+    dev = final_report.get("deviation")
+    if not dev or dev["max_rel"] <= dev["bound_rel"]:
+        return []
+    return [
+        f"the mesh boundary is up to {100 * dev['max_rel']:.2f}% of the bounding-box diagonal "
+        f"({dev['max']:.4g} input units) from the surface, more than max_deviation "
+        f"({100 * dev['bound_rel']:.2f}%): raise the time budget (now {settings.time_budget:g} s) "
+        f"so the fit refinement can run, or the resolution"
+    ]
+
+
 def validity_warnings(summary: dict, settings: Settings) -> list:
     """Warnings for a final mesh a solver would reject: inverted or degenerate hexes.
 
@@ -250,6 +266,7 @@ def generate(surface, settings: Settings | None = None, progress=None, cancel=No
     report.update(quality_summary(points, hexes))
     if settings.stage == "final":
         runner.extra.setdefault("warnings", []).extend(validity_warnings(report, settings))
+        runner.extra["warnings"].extend(deviation_warnings(runner.extra["final"], settings))
     report.update(runner.extra)
     if "kind" in cell_data:
         kinds, counts = np.unique(cell_data["kind"], return_counts=True)

@@ -113,8 +113,24 @@ def test_the_report_gives_the_final_meshs_deviation():
     dev = result.report["final"]["deviation"]
     assert np.isclose(dev["max"], h["max"], rtol=0, atol=1e-12) and np.isclose(dev["max_rel"], h["max_rel"])
     assert np.isclose(dev["mean_rel"], h["mean_rel"]) and dev["bound_rel"] == 0.005
+    assert not any("max_deviation" in w for w in result.report["warnings"])
     off = generate(surface, Settings(resolution=10, time_budget=2.0, max_deviation=0.0))
     assert "deviation" not in off.report["final"]
+
+
+def test_a_mesh_left_beyond_the_deviation_bound_is_warned_about():
+    """With a bound the fit refinement cannot meet in a 2 s budget, the report says how far
+    the mesh is and what to change; within the bound (test above) it says nothing."""
+    from core.samples import icosphere
+    from core.surface import Surface
+
+    v, t = icosphere(1.0, 3)
+    result = generate(Surface.from_arrays(v, t), Settings(resolution=10, time_budget=2.0, max_deviation=1e-5))
+    dev = result.report["final"]["deviation"]
+    assert dev["max_rel"] > dev["bound_rel"]
+    warned = [w for w in result.report["warnings"] if "max_deviation" in w]
+    assert len(warned) == 1, result.report["warnings"]
+    assert f"{100 * dev['max_rel']:.2f}%" in warned[0] and "time budget (now 2 s)" in warned[0]
 
 
 def test_max_deviation_is_validated():
