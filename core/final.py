@@ -182,8 +182,9 @@ def _improve(best, spent):
     """Octree refinements where the mesh is too far from the surface, then refinements, re-cuts
     and a resumed optimisation of the low spots; returns ``(best, attempts)``, one report dict
     per attempt in the order they ran (``kind``: "fit", "refine", "recut" or "resume";
-    ``min_sj``, ``n_hexes`` (of the attempt's mesh), ``kept``, ``optimiser_seconds``; ``deviation`` in input units where it was
-    measured: fit refinements and attempts that raised the minimum; the attempts made on
+    ``min_sj``, ``n_hexes`` (of the attempt's mesh), ``kept``, ``optimiser_seconds``;
+    ``deviation`` in input units where it was measured: fit refinements and attempts that
+    raised the minimum; the attempts made on
     a branch follow the attempt that started it with ``branch: "fit"`` or ``"refine"``, and
     that entry's ``kept`` says whether the branch's best mesh was kept).
 

@@ -89,7 +89,7 @@ A *sweep* is one step of the driver; ``report["history"]`` holds the min SJ afte
    stage's budget to its refinements at the low spots: at default density on 13 shared models
    the final min SJ rose by 0.0065 on average (glass2 0.613 -> 0.638, bone 0.629 -> 0.662,
    fertility 0.582 -> 0.610, airplane1 0.597 -> 0.615; eight 0.647 -> 0.632, sphereInShell
-   0.662 -> 0.655; 6 up, 7 down, most by less than 0.003); 0.05 gave +0.003.
+   0.662 -> 0.655; 6 up, 7 down, 6 of the 13 within 0.003); 0.05 gave +0.003.
 5. **Cycles**: after the polish, while time is left and the last cycle raised the min SJ by
    at least ``cycle_gain``, the sweeps start again from the polished state (they redistribute
    the neighbours of the floor hexes) and hand over to the polish again. Measured at default
