@@ -6,10 +6,16 @@ Restriction and component filtering change it by a few per mille. The count foll
 a power law ``N ~ a * h**-p`` in the surface cell size ``h``; a secant search on
 ``log N`` vs ``log h`` (starting with p = 2.2, the median first slope measured on the 14
 shared models; the later slopes ranged 1.6-2.8) stops within ``TOLERANCE`` (5%) of the target,
-usually after 2-3 evaluations, and after ``MAX_EVALUATIONS`` (4) at the latest. The count is a
-step function of ``h`` (cells change level in jumps; glass2: 12791, 12684, 12842, 12875 for
-four nearby sizes, 32 s of a 6-evaluation search), so more evaluations mostly buy noise; the
-best evaluation is returned (within 10% on all 14 models) so the pipeline does not repeat it.
+usually after 2-3 evaluations, and after ``MAX_EVALUATIONS`` (6) at the latest. The count is a
+step function of ``h`` and not even monotone (cells change level in jumps; glass2: 12,605 /
+12,779 / 12,828 / 11,708 estimated at h = 0.0615 / 0.0642 / 0.0674 / 0.0710), so the best
+evaluation is returned (the pipeline does not repeat it). Six evaluations rather than four:
+with four, glass2 at the authors' count (11,602) stopped at 12,605 (+8.6%), the refinements
+after the first optimisation took it to 13,264 hexes and the next one (min SJ 0.627) was not
+kept, its 13,735 hexes being past the 15% window (0.614 in the end; the authors' 0.62); the
+fifth evaluation lands at 11,708 and the final mesh at 0.630 with 12,960 hexes. Only searches that have not
+converged after four evaluations change (bone oscillates between 7,8xx and 9,47x and keeps its
+best, 2 x 3 s more); every other shared model converges within four.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ from .dual import build_dual
 from .topology import boundary_quads
 
 TOLERANCE = 0.05
-MAX_EVALUATIONS = 4
+MAX_EVALUATIONS = 6
 
 
 @dataclass

@@ -75,6 +75,25 @@ def test_target_hexes_lands_near_the_target(torus):
     assert r.report["surface_cell_size"] == pytest.approx(best["cell_size"])
 
 
+def test_density_search_finds_a_step_below_a_non_monotone_stretch(monkeypatch):
+    """The estimated count is a step function of the cell size and not monotone: glass2's
+    estimates (its real search, 11,602 wanted) rise from 12,605 to 12,828 as the cells get
+    coarser before dropping to 11,708. The search goes on past that stretch and returns the
+    evaluation within the tolerance (with four evaluations it stopped at 12,605, +8.6%)."""
+    import core.density as density
+
+    steps = [(0.05, 24193), (0.063, 12605), (0.066, 12779), (0.0695, 12828), (np.inf, 11708)]
+
+    def fake_probe(surface, settings, cell_size, dist, octree_for):
+        estimate = next(n for upper, n in steps if cell_size < upper)
+        return density.DensityProbe(cell_size, estimate, None, None, None, None)
+
+    monkeypatch.setattr(density, "probe", fake_probe)
+    best, history = density.search_cell_size(None, Settings(target_hexes=11602), None, None, 0.0440392)
+    assert [e["estimate"] for e in history] == [24193, 12605, 12779, 12828, 11708]
+    assert best.estimate == 11708 and abs(best.estimate / 11602 - 1) <= density.TOLERANCE
+
+
 def test_size_guard_refuses_before_the_expensive_stages(torus):
     from core.errors import ResourceLimitError
 
