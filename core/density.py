@@ -13,9 +13,10 @@ evaluation is returned (the pipeline does not repeat it). Six evaluations rather
 with four, glass2 at the authors' count (11,602) stopped at 12,605 (+8.6%), the refinements
 after the first optimisation took it to 13,264 hexes and the next one (min SJ 0.627) was not
 kept, its 13,735 hexes being past the 15% window (0.614 in the end; the authors' 0.62); the
-fifth evaluation lands at 11,708 and the final mesh at 0.630 with 12,960 hexes. Only searches that have not
-converged after four evaluations change (bone oscillates between 7,8xx and 9,47x and keeps its
-best, 2 x 3 s more); every other shared model converges within four.
+fifth evaluation lands at 11,708 and the final mesh at 0.630 with 12,960 hexes. Only searches
+that have not converged after four evaluations change (bone oscillates between 7,8xx and
+9,47x and keeps its best: two more probes, its six took 6.2 s beside other jobs); every
+other shared model converges within four.
 """
 
 from __future__ import annotations

@@ -184,9 +184,9 @@ def _improve(best, spent):
     per attempt in the order they ran (``kind``: "fit", "refine", "recut" or "resume";
     ``min_sj``, ``n_hexes`` (of the attempt's mesh), ``kept``, ``optimiser_seconds``;
     ``deviation`` in input units where it was measured: fit refinements and attempts that
-    raised the minimum; the attempts made on
-    a branch follow the attempt that started it with ``branch: "fit"`` or ``"refine"``, and
-    that entry's ``kept`` says whether the branch's best mesh was kept).
+    raised the minimum; the attempts made on a branch follow the attempt that started it with
+    ``branch: "fit"`` or ``"refine"``, and that entry's ``kept`` says whether the branch's best
+    mesh was kept).
 
     While the deviation from the surface (two-sided, :mod:`.fit_refinement`) exceeds
     ``settings.max_deviation`` of the bounding-box diagonal, the leaves holding the samples

@@ -130,6 +130,7 @@ from .coloring import conflict_graph, independent_sets
 from .errors import CancelledError
 from .maxmin import polish_min_sj
 from .topology import csr_pairs as _csr, gather_rows as _gather
+from .untangle import dot_1d as _dot  # without BLAS (see the kernels' note)
 
 #: the quality module with its kernels charged to the work clock (:mod:`.workclock`)
 _q = _wc.Metered(_quality, ("scaled_jacobian", "frame_scaled_jacobians", "frame_jacobians", "edge_lengths",
@@ -333,11 +334,6 @@ def _edge_stats(C):
         er = hi / lo
     er[~(lo * lo > _q.DEGENERATE_REL_TOL_SQ * hi * hi) | ~np.isfinite(er)] = np.inf
     return er, length.mean(axis=1)
-
-
-def _dot(u, v):
-    """Dot product of two 1-D arrays without BLAS (see the kernels' note)."""
-    return float(np.einsum("i,i->", u, v))
 
 
 def _unit(x):

@@ -73,17 +73,17 @@ def _frame_energy(p, hexes, delta):
     return float(eta.sum()), nodes, g
 
 
-def _dot(a, b) -> float:
+def dot_1d(a, b) -> float:
     """Inner product of two 1-D arrays without BLAS: OpenBLAS's multithreaded ddot leaves
     worker threads spinning, which on a busy 2-core machine (the CI suite, Blender's own
     threads) made the untangling 3x slower (bunny at default density beside two other jobs:
-    8.5 s instead of 2.9 s)."""
+    8.5 s instead of 2.9 s). Also the optimiser's (:mod:`.optimize`)."""
     return float(np.einsum("i,i->", a, b))
 
 
 def _norm(a) -> float:
-    """Euclidean norm of a 1-D array, without BLAS (see :func:`_dot`)."""
-    return math.sqrt(_dot(a, a))
+    """Euclidean norm of a 1-D array, without BLAS (see :func:`dot_1d`)."""
+    return math.sqrt(dot_1d(a, a))
 
 
 def lbfgs(fun, x0, maxiter=40, memory=8, gtol=1e-9):
@@ -99,24 +99,24 @@ def lbfgs(fun, x0, maxiter=40, memory=8, gtol=1e-9):
         q = g.copy()
         alphas = []
         for s_k, y_k in zip(reversed(s_hist), reversed(y_hist)):
-            rho = 1.0 / _dot(y_k, s_k)
-            a = rho * _dot(s_k, q)
+            rho = 1.0 / dot_1d(y_k, s_k)
+            a = rho * dot_1d(s_k, q)
             alphas.append((a, rho, s_k, y_k))
             q -= a * y_k
         if y_hist:
-            q *= _dot(s_hist[-1], y_hist[-1]) / _dot(y_hist[-1], y_hist[-1])
+            q *= dot_1d(s_hist[-1], y_hist[-1]) / dot_1d(y_hist[-1], y_hist[-1])
         else:
             q *= 1.0 / max(_norm(g), 1e-300)  # first step: unit length scale is set below
         for a, rho, s_k, y_k in reversed(alphas):
-            b = rho * _dot(y_k, q)
+            b = rho * dot_1d(y_k, q)
             q += (a - b) * s_k
         d = -q
-        slope = _dot(g, d)
+        slope = dot_1d(g, d)
         if slope >= 0:  # not a descent direction: restart with steepest descent
             s_hist.clear()
             y_hist.clear()
             d = -g / max(_norm(g), 1e-300)
-            slope = _dot(g, d)
+            slope = dot_1d(g, d)
         step = 1.0
         for _ in range(30):
             x_new = x + step * d
@@ -127,7 +127,7 @@ def lbfgs(fun, x0, maxiter=40, memory=8, gtol=1e-9):
         else:
             break
         s_k, y_k = x_new - x, g_new - g
-        if _dot(s_k, y_k) > 1e-12 * _dot(y_k, y_k):
+        if dot_1d(s_k, y_k) > 1e-12 * dot_1d(y_k, y_k):
             s_hist.append(s_k)
             y_hist.append(y_k)
             if len(s_hist) > memory:
