@@ -21,6 +21,7 @@ import numpy as np
 
 from .restriction import corner_normals
 from .topology import boundary_quads
+from .unique import unique, unique_rows
 
 FRONT_ANGLE_COS = 0.5  # 60 degrees
 NORMAL_SMOOTHING_STEPS = 3
@@ -47,7 +48,7 @@ def smoothed_vertex_normals(points, quads, vertices, steps=NORMAL_SMOOTHING_STEP
     normal = np.zeros((vertices.size, 3))
     np.add.at(normal, local, n)
     e = np.sort(np.stack([quads, np.roll(quads, -1, axis=1)], axis=-1).reshape(-1, 2), axis=1)
-    e = np.unique(e, axis=0)
+    e = unique_rows(e)
     a, b = np.searchsorted(vertices, e[:, 0]), np.searchsorted(vertices, e[:, 1])
     adj = csr_matrix((np.ones(2 * a.size), (np.r_[a, b], np.r_[b, a])), shape=(vertices.size,) * 2)
     for _ in range(steps):
@@ -80,7 +81,7 @@ def place_on_surface(points, quads, boundary, closest, cast):
 def add_buffer_layer(points: np.ndarray, hexes: np.ndarray, closest, cast=None) -> BufferLayer:
     """Append the buffer layer (see module docstring for the placement)."""
     quads, owner = boundary_quads(hexes)
-    boundary = np.unique(quads)
+    boundary = unique(quads)
     n = points.shape[0]
     dup = np.full(n, -1, dtype=np.int64)
     dup[boundary] = n + np.arange(boundary.size)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .unique import unique, unique_rows
+
 AXIS_BITS = 19
 MAX_LEVEL = AXIS_BITS
 _MASK = (1 << AXIS_BITS) - 1
@@ -65,7 +67,7 @@ def unique_points(q: np.ndarray):
     try:
         keys = point_keys(q)
     except ValueError:
-        uniq, inverse = np.unique(q, axis=0, return_inverse=True)
+        uniq, inverse = unique_rows(q, return_inverse=True)
         return uniq, inverse.reshape(-1)
-    ukeys, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    ukeys, first, inverse = unique(keys, return_index=True, return_inverse=True)
     return q[first], inverse.reshape(-1)

@@ -56,6 +56,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .errors import SurfaceError
+from .unique import unique
 
 __all__ = [
     "FEATURE_FACE",
@@ -384,7 +385,7 @@ class TriangleSurfaceDistance:
             raise SurfaceError("the surface has no triangles")
         if t.min() < 0 or t.max() >= len(v):
             raise SurfaceError("triangle vertex index out of range")
-        if not np.all(np.isfinite(v[np.unique(t)])):
+        if not np.all(np.isfinite(v[unique(t)])):
             raise SurfaceError("non-finite vertex coordinates")
         self.vertices = v
         self.triangles = t
@@ -414,7 +415,7 @@ class TriangleSurfaceDistance:
         e0 = t.T.reshape(-1)  # edge j of triangle i at row j*m + i
         e1 = t[:, [1, 2, 0]].T.reshape(-1)
         key = np.minimum(e0, e1) * nv + np.maximum(e0, e1)
-        uniq, inv = np.unique(key, return_inverse=True)
+        uniq, inv = unique(key, return_inverse=True)
         inv = np.asarray(inv).reshape(-1)
         fn3 = np.tile(fn, (3, 1))
         en = np.stack([np.bincount(inv, weights=fn3[:, k], minlength=len(uniq)) for k in range(3)],
@@ -423,9 +424,9 @@ class TriangleSurfaceDistance:
         directed = e0 * nv + e1
         reverse = e1 * nv + e0
         self.closed = bool(
-            np.unique(directed).size == directed.size and np.all(np.isin(reverse, directed))
+            unique(directed).size == directed.size and np.all(np.isin(reverse, directed))
         )
-        used = v[np.unique(t)]
+        used = v[unique(t)]
         self.bounds = np.stack([used.min(axis=0), used.max(axis=0)])
         self._scale = float(np.max(self.bounds[1] - self.bounds[0])) or 1.0
         self._tiny = (1e-13 * self._scale) ** 2  # absolute rounding margin on squared distances
@@ -522,7 +523,7 @@ class TriangleSurfaceDistance:
         cen = (a + b + c) / 3.0
         r = np.sqrt(np.max(np.stack([_dot(v - cen, v - cen) for v in (a, b, c)]), axis=0))
         m = len(a)
-        cand = np.unique(r[r > 0])
+        cand = unique(r[r > 0])
         if cand.size == 0:  # every triangle is a point: nothing to cover
             R = 0.0
         else:
@@ -538,7 +539,7 @@ class TriangleSurfaceDistance:
         n_sub = np.ones(m, dtype=np.int64) if R == 0.0 else np.maximum(1, np.ceil(r / R).astype(np.int64))
         one = np.flatnonzero(n_sub == 1)
         pts, owner = [cen[one]], [one]
-        for n in np.unique(n_sub[n_sub > 1]):
+        for n in unique(n_sub[n_sub > 1]):
             tri = np.flatnonzero(n_sub == n)
             # centroids of the n^2 sub-triangles, in barycentric coordinates (sum 1)
             i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
@@ -679,7 +680,7 @@ class TriangleSurfaceDistance:
             cum = np.cumsum(counts)
             # Evaluate the leaf triangles in pieces of about EVAL_BUDGET pairs.
             cuts = np.searchsorted(cum, np.arange(EVAL_BUDGET, cum[-1], EVAL_BUDGET), side="left")
-            edges = np.unique(np.r_[0, cuts + 1, len(fp)].clip(0, len(fp)))
+            edges = unique(np.r_[0, cuts + 1, len(fp)].clip(0, len(fp)))
             for s, e in zip(edges[:-1], edges[1:]):
                 cnt = counts[s:e]
                 pp = np.repeat(fp[s:e], cnt)

@@ -26,6 +26,7 @@ import numpy as np
 from .cellkeys import point_keys, unique_points
 from .octree import INTERNAL, LEAF, OUTSIDE, Octree
 from .templates import KIND_CODES, load_templates
+from .unique import unique
 
 Q_PER_GRID = 125
 KIND_REGULAR, KIND_PLAIN = 0, 1
@@ -190,7 +191,7 @@ def build_dual(octree: Octree) -> DualMesh:
             flat_kinds.append(np.repeat(k, h.shape[1]))
             owners.append(np.repeat(np.arange(offset, offset + h.shape[0]), h.shape[1]))
             offset += h.shape[0]
-        _, first = np.unique(keys, return_index=True)
+        _, first = unique(keys, return_index=True)
         keep_template = np.zeros(keys.size, dtype=bool)
         keep_template[first] = True
         owners = np.concatenate(owners)
@@ -202,7 +203,7 @@ def build_dual(octree: Octree) -> DualMesh:
     # plain hexes at valence-8 octree vertices that no template consumed
     vertex_q, leaves = vertex_incidence(octree)
     if consumed:
-        cons_keys = np.unique(point_keys(np.concatenate(consumed)))
+        cons_keys = unique(point_keys(np.concatenate(consumed)))
         vkeys = point_keys(vertex_q)
         pos = np.minimum(np.searchsorted(cons_keys, vkeys), cons_keys.size - 1)
         free = cons_keys[pos] != vkeys

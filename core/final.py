@@ -78,6 +78,7 @@ from .solids import solid_of_shell
 from .spot_refinement import coarse_leaves_of_spots, match_points
 from .thickness import cast_rays
 from .topology import hex_components
+from .unique import unique
 from .untangle import untangle_rounds
 
 KIND_BUFFER = 7
@@ -419,7 +420,7 @@ class _Context:
 
     @property
     def n_solids(self) -> int:
-        return int(np.unique(self.shell_solid).size)
+        return int(unique(self.shell_solid).size)
 
 
 @dataclass

@@ -16,6 +16,7 @@ import numpy as np
 
 from .hausdorff import two_sided_distances
 from .spot_refinement import leaves_containing
+from .unique import unique
 
 
 def surface_diagonal(surface) -> float:
@@ -43,5 +44,5 @@ def far_leaves(octree, samples, distances, threshold) -> np.ndarray:
     if far.shape[0] == 0:
         return np.zeros(0, dtype=np.int64)
     leaves = leaves_containing(octree, octree.frame.to_grid(far))
-    leaves = np.unique(leaves[leaves >= 0])
+    leaves = unique(leaves[leaves >= 0])
     return leaves[octree.leaf_level[leaves] < octree.frame.max_level]

@@ -13,6 +13,7 @@ import numpy as np
 
 from .distance import TriangleSurfaceDistance
 from .topology import boundary_quads
+from .unique import unique, unique_rows
 
 
 def face_samples(points, faces):
@@ -20,9 +21,9 @@ def face_samples(points, faces):
     used vertices, face centres and unique edge midpoints, in ``points``' units."""
     centres = points[faces].mean(axis=1)
     e = np.sort(np.stack([faces, np.roll(faces, -1, axis=1)], axis=-1).reshape(-1, 2), axis=1)
-    e = np.unique(e, axis=0)
+    e = unique_rows(e)
     mids = 0.5 * (points[e[:, 0]] + points[e[:, 1]])
-    used = points[np.unique(faces)]
+    used = points[unique(faces)]
     return np.concatenate([used, centres, mids])
 
 

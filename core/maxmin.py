@@ -48,6 +48,7 @@ from . import quality as _quality
 from . import workclock as _wc
 from .errors import CancelledError
 from .topology import csr_pairs, gather_rows
+from .unique import unique
 
 #: the quality module with its kernels charged to the work clock (:mod:`.workclock`)
 _q = _wc.Metered(_quality, ("scaled_jacobian", "frame_scaled_jacobians", "edge_ratio",
@@ -135,12 +136,12 @@ def _active_clusters(H, nodes, ptr, hex_of, node_radius, min_radius):
     node, cluster of each affected hex, radius of each cluster)`` with clusters numbered 0..K-1.
     """
     pair_node, pair_hex, _ = gather_rows(ptr, hex_of, nodes)
-    affected, pair_hex_local = np.unique(pair_hex, return_inverse=True)
+    affected, pair_hex_local = unique(pair_hex, return_inverse=True)
     n, a = len(nodes), len(affected)
     incidence = csr_matrix((np.ones(len(pair_node)), (pair_node, pair_hex_local)), shape=(n, a))
     graph = bmat([[None, incidence], [incidence.T, None]], format="csr")
     _, label = connected_components(graph, directed=False)
-    clusters, node_cl = np.unique(label[:n], return_inverse=True)
+    clusters, node_cl = unique(label[:n], return_inverse=True)
     hex_cl = np.searchsorted(clusters, label[n:])
     r_cl = np.full(len(clusters), np.inf)
     np.minimum.at(r_cl, node_cl, node_radius[nodes])
@@ -239,7 +240,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         t_lp = time.perf_counter()  # the LP's charge covers its assembly too
         m = float(sj.min())
         low = np.flatnonzero(sj < m + delta)
-        nodes = np.unique(H[low].ravel())
+        nodes = unique(H[low].ravel())
         nodes = nodes[movable[nodes]]
         if len(nodes) == 0:
             stop = "no movable node"

@@ -27,6 +27,7 @@ import numpy as np
 from .cellkeys import cell_keys, sorted_contains, unpack_cell_keys
 from .frame import OctreeFrame
 from .triangle_box import triangles_overlap_cubes
+from .unique import unique, unique_rows
 
 LEAF, INTERNAL, COARSER, OUTSIDE = 1, 2, 3, 0
 CHILD_OFFSETS = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=np.int64)
@@ -130,7 +131,7 @@ def _cells_needing_split(level, cells_ijk, cell_size, tri_grid, active):
     per_tri = np.maximum(hi_i - lo_i + 1, 0).prod(axis=1)
     bounds = np.searchsorted(np.cumsum(per_tri), np.arange(_PAIR_CHUNK, per_tri.sum() + _PAIR_CHUNK, _PAIR_CHUNK))
     start = 0
-    for stop in np.unique(np.append(bounds + 1, idx.size)):
+    for stop in unique(np.append(bounds + 1, idx.size)):
         stop = int(min(stop, idx.size))
         if stop <= start:
             continue
@@ -158,16 +159,16 @@ def _sibling_closure(level, ijk):
     """All 8 siblings of the given cells at ``level`` (unique, sorted by key)."""
     if ijk.shape[0] == 0:
         return ijk
-    parents = np.unique(ijk >> 1, axis=0)
+    parents = unique_rows(ijk >> 1)
     kids = _children(parents)
     keys = cell_keys(level, kids)
-    _, first = np.unique(keys, return_index=True)
+    _, first = unique(keys, return_index=True)
     return kids[first]
 
 
 def _unique_cells(level, ijk):
     keys = cell_keys(level, ijk)
-    _, first = np.unique(keys, return_index=True)
+    _, first = unique(keys, return_index=True)
     return ijk[first]
 
 
@@ -260,7 +261,7 @@ def split_leaves(octree: Octree, leaves) -> Octree:
     leaves = leaves[octree.leaf_level[leaves] < frame.max_level]
     level, ijk = unpack_cell_keys(octree.internal_keys)
     internal = [ijk[level == lv] for lv in range(frame.max_level)]
-    for lv in np.unique(octree.leaf_level[leaves]).tolist():
+    for lv in unique(octree.leaf_level[leaves]).tolist():
         cells = np.concatenate([internal[lv], octree.leaf_ijk[leaves][octree.leaf_level[leaves] == lv]])
         cells = _unique_cells(lv, cells)
         internal[lv] = _sibling_closure(lv, cells) if lv > 0 else cells

@@ -120,6 +120,7 @@ spinning, which made everything else several times slower on the shared 2-core m
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -129,7 +130,9 @@ from . import workclock as _wc
 from .coloring import conflict_graph, independent_sets
 from .errors import CancelledError
 from .maxmin import polish_min_sj
+from .parallel import block_slices, map_blocks
 from .topology import csr_pairs as _csr, gather_rows as _gather
+from .unique import unique
 from .untangle import dot_1d as _dot  # without BLAS (see the kernels' note)
 
 #: the quality module with its kernels charged to the work clock (:mod:`.workclock`)
@@ -291,12 +294,12 @@ class _Topology:
 
     def __init__(self, hexes, n_points, surface):
         n_hex = max(len(hexes), 1)
-        key = np.unique(hexes.astype(np.int64).ravel() * n_hex
+        key = unique(hexes.astype(np.int64).ravel() * n_hex
                         + np.repeat(np.arange(len(hexes), dtype=np.int64), 8))
         self.vh_ptr, self.vh_hex = _csr(key // n_hex, key % n_hex, n_points)
         e = np.sort(hexes[:, _q.HEX_EDGES].reshape(-1, 2).astype(np.int64), axis=1)
         e = e[e[:, 0] != e[:, 1]]
-        e = np.unique(e[:, 0] * n_points + e[:, 1])
+        e = unique(e[:, 0] * n_points + e[:, 1])
         a, b = e // n_points, e % n_points
         self.vv_ptr, self.vv_nbr = _csr(np.r_[a, b], np.r_[b, a], n_points)
         both = surface[a] & surface[b]
@@ -310,7 +313,7 @@ class _Topology:
 
     def hexes_of(self, verts):
         """Sorted unique hexes incident to ``verts``."""
-        return np.unique(_gather(self.vh_ptr, self.vh_hex, verts)[1])
+        return unique(_gather(self.vh_ptr, self.vh_hex, verts)[1])
 
 
 # --------------------------------------------------------------------------------------------
@@ -450,12 +453,6 @@ def _slot_frame_gradient_terms(C, slot):
     return gsj.transpose(2, 1, 0), gj.transpose(2, 1, 0)
 
 
-def _energy_kernel(C, href, t_obj, eps_j, log_spread, edge_weight, want_grad):
-    """:func:`_energy_terms`, charged to the work clock."""
-    with _wc.timed("energy", len(C)):
-        return _energy_terms(C, href, t_obj, eps_j, log_spread, edge_weight, want_grad)
-
-
 def _energy_terms(C, href, t_obj, eps_j, log_spread, edge_weight, want_grad):
     """Per-hex global energy ``(m,)`` and its node gradient ``(m, 8, 3)`` (or None).
 
@@ -549,7 +546,7 @@ class _Batch:
         self.starts = np.cumsum(counts) - counts
         nodes = opt.hexes[hx]
         self.slot_r, self.slot_c = np.nonzero(nodes == verts[owner][:, None])
-        first = np.unique(self.slot_r, return_index=True)[1]
+        first = unique(self.slot_r, return_index=True)[1]
         self.slot = self.slot_c[first]  # (m,) local index of the moving node in each hex
         self.C0 = opt.P[nodes]
         self.m = len(hx)
@@ -680,9 +677,9 @@ class _Optimizer:
         hx = np.flatnonzero(hex_mask)
         if len(hx) == 0:
             return np.zeros(0, dtype=np.int64)
-        v = np.unique(self.hexes[hx].ravel())
+        v = unique(self.hexes[hx].ravel())
         for _ in range(rings):
-            v = np.unique(self.hexes[self.topo.hexes_of(v)].ravel())
+            v = unique(self.hexes[self.topo.hexes_of(v)].ravel())
         return v[self.movable[v]]
 
     # -- vertex sweeps -----------------------------------------------------------------------
@@ -1014,7 +1011,7 @@ class _GlobalSweep:
             act = opt.active_vertices(mask)
             self.er_cap = o.max_edge_ratio
         self.E = opt.topo.hexes_of(act) if len(act) else np.zeros(0, dtype=np.int64)
-        nodes, inverse = np.unique(opt.hexes[self.E].ravel(), return_inverse=True)
+        nodes, inverse = unique(opt.hexes[self.E].ravel(), return_inverse=True)
         self.nodes = nodes
         self.Hl = inverse.reshape(-1, 8)
         self.act = np.searchsorted(nodes, act)  # local ids of the active nodes
@@ -1041,17 +1038,26 @@ class _GlobalSweep:
     def energy(self, X, want_grad=True):
         o = self.opt.o
         e = np.empty(len(self.E))
-        g = np.zeros((len(self.nodes), 3)) if want_grad else None
-        for s in range(0, len(self.E), _BLOCK):
-            sl = slice(s, min(s + _BLOCK, len(self.E)))
-            C = X[self.Hl[sl]]
-            eb, gb = _energy_kernel(C, self.href[sl], self.opt.t_obj, o.untangle_jn,
-                                    self.opt.log_spread, o.edge_weight, want_grad)
+        n_nodes = len(self.nodes)
+
+        def block(sl):  # in a worker thread: no clock charges here (see core.parallel)
+            t0 = time.perf_counter()
+            eb, gb = _energy_terms(X[self.Hl[sl]], self.href[sl], self.opt.t_obj, o.untangle_jn,
+                                   self.opt.log_spread, o.edge_weight, want_grad)
             e[sl] = eb
+            if not want_grad:
+                return None, time.perf_counter() - t0
+            idx = self.Hl[sl].ravel()
+            gn = [np.bincount(idx, weights=gb[:, :, k].ravel(), minlength=n_nodes) for k in range(3)]
+            return gn, time.perf_counter() - t0
+
+        parts = map_blocks(block, len(self.E), _BLOCK)
+        g = np.zeros((n_nodes, 3)) if want_grad else None
+        for sl, (gn, seconds) in zip(block_slices(len(self.E), _BLOCK), parts):
+            _wc.charged("energy", sl.stop - sl.start, seconds)  # in block order, as one thread did
             if want_grad:
-                idx = self.Hl[sl].ravel()
                 for k in range(3):
-                    g[:, k] += np.bincount(idx, weights=gb[:, :, k].ravel(), minlength=len(self.nodes))
+                    g[:, k] += gn[k]
         if not want_grad:
             return float(e.sum()), None
         ga = g[self.act]
@@ -1110,14 +1116,14 @@ class _GlobalSweep:
             bad = ~((sj >= keep) & (er <= cap))
             if not bad.any():
                 return Xt, sj, er, touched
-            rev = np.unique(self.Hl[bad].ravel())
+            rev = unique(self.Hl[bad].ravel())
             rev = rev[mu[rev] > 0]
             if len(rev) == 0:  # cannot happen: unmoved hexes satisfy the safeguard
                 break
             mu[rev] = np.where(mu[rev] > _BACKTRACK_MIN, mu[rev] * _BACKTRACK, 0.0)
             Xt[rev] = place(rev)
             touched += len(rev)
-            hx = np.unique(_gather(self.nh_ptr, self.nh_hex, rev)[1])
+            hx = unique(_gather(self.nh_ptr, self.nh_hex, rev)[1])
             sj[hx] = _element_sj(Xt[self.Hl[hx]])
             er[hx] = _edge_stats(Xt[self.Hl[hx]])[0]
         return X.copy(), sj_old.copy(), er_old.copy(), touched

@@ -25,6 +25,7 @@ from .quality import quality_summary, scaled_jacobian
 from .resources import peak_rss_mb
 from .settings import Settings
 from .sizing import surface_cell_size, triangle_target_sizes
+from .unique import unique
 
 
 @dataclass
@@ -256,7 +257,7 @@ def generate(surface, settings: Settings | None = None, progress=None, cancel=No
         "n_leaves": int(octree.n_leaves),
         "surface_level": int(octree.surface_level),
         "max_level": int(octree.frame.max_level),
-        "leaf_levels": {str(int(k)): int(v) for k, v in zip(*np.unique(octree.leaf_level, return_counts=True))},
+        "leaf_levels": {str(int(k)): int(v) for k, v in zip(*unique(octree.leaf_level, return_counts=True))},
         "surface_cell_size": float(octree.frame.unit * octree.frame.cell_size(octree.surface_level)),
         "seconds": dict(runner.seconds),
         "seconds_total": round(time.perf_counter() - t_start, 4),
@@ -269,7 +270,7 @@ def generate(surface, settings: Settings | None = None, progress=None, cancel=No
         runner.extra["warnings"].extend(deviation_warnings(runner.extra["final"], settings))
     report.update(runner.extra)
     if "kind" in cell_data:
-        kinds, counts = np.unique(cell_data["kind"], return_counts=True)
+        kinds, counts = unique(cell_data["kind"], return_counts=True)
         report["hex_kinds"] = {KIND_NAMES[int(k)]: int(c) for k, c in zip(kinds, counts)}
     runner.step("report", 1.0, "done")
     return HexMeshResult(points, hexes, settings.stage, cell_data, report, octree, octree.frame)

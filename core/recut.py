@@ -25,6 +25,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .topology import HEX_FACES, group_rows
+from .unique import unique
 
 #: hexes within this of the minimum SJ form the worst spot
 SPOT_BAND = 0.005
@@ -38,7 +39,7 @@ def low_spots(sj, hexes, band=SPOT_BAND):
     if sj.size == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     low = np.flatnonzero(sj < sj.min() + band)
-    nodes, local = np.unique(hexes[low].ravel(), return_inverse=True)
+    nodes, local = unique(hexes[low].ravel(), return_inverse=True)
     n = len(low)
     incidence = csr_matrix((np.ones(8 * n), (np.repeat(np.arange(n), 8), local)), shape=(n, len(nodes)))
     _, label = connected_components(incidence @ incidence.T, directed=False)
@@ -64,7 +65,7 @@ def worst_buffer_owners(sj, hexes, n_core, quad_owner, band=SPOT_BAND):
     """
     spot = worst_spot(sj, hexes, band)
     buffer = spot[spot >= n_core] - n_core
-    return np.unique(np.asarray(quad_owner, dtype=np.int64)[buffer])
+    return unique(np.asarray(quad_owner, dtype=np.int64)[buffer])
 
 
 def face_neighbours_outside(dual_hexes, kept, hexes_of_interest):
@@ -75,7 +76,7 @@ def face_neighbours_outside(dual_hexes, kept, hexes_of_interest):
     """
     dual_hexes = np.asarray(dual_hexes, dtype=np.int64)
     kept = np.asarray(kept, dtype=bool)
-    interest = np.unique(np.asarray(hexes_of_interest, dtype=np.int64))
+    interest = unique(np.asarray(hexes_of_interest, dtype=np.int64))
     outside = np.flatnonzero(~kept)
     if interest.size == 0 or outside.size == 0:
         return np.zeros(0, dtype=np.int64)

@@ -94,6 +94,7 @@ from .surface import (
     find_repeated_index_triangles,
     merge_identical_vertices,
 )
+from .unique import unique, unique_rows
 
 __all__ = [
     "REL_TOL",
@@ -135,7 +136,7 @@ def _spread(k, n=_SAMPLES):
     """Up to n indices spread over range(k) (first, middle, last...)."""
     if k <= n:
         return np.arange(k)
-    return np.unique(np.linspace(0, k - 1, n).round().astype(np.int64))
+    return unique(np.linspace(0, k - 1, n).round().astype(np.int64))
 
 
 @dataclass
@@ -285,7 +286,7 @@ def _edge_table(t, n):
     hto = t[:, [1, 2, 0]].reshape(-1)
     n = max(int(n), 1)
     key = np.minimum(hfrom, hto) * n + np.maximum(hfrom, hto)
-    keys, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    keys, inv, counts = unique(key, return_inverse=True, return_counts=True)
     return hfrom, hto, inv.reshape(-1), counts, keys
 
 
@@ -520,7 +521,7 @@ class _Repairer:
                 stop = True
         if stop:
             raise _Stop
-        used_v = v[np.unique(t)]
+        used_v = v[unique(t)]
         amax = float(np.abs(used_v).max())
         if amax > _COORD_LIMIT:
             big = np.flatnonzero(np.abs(v).max(axis=1) > _COORD_LIMIT)
@@ -667,7 +668,7 @@ class _Repairer:
         self.corner_src = None
         n = len(self.v)
         nin = len(self.v_input)
-        pair = np.unique(fv * nin + cs)
+        pair = unique(fv * nin + cs)
         pf, ps = pair // nin, pair % nin
         nsrc = np.bincount(pf, minlength=n)
         # output vertices with a single input source keep that vertex's own coordinates
@@ -798,9 +799,9 @@ class _Repairer:
             if sel.size == 0:
                 break
             # no triangle touched twice, no new edge created twice in one round
-            _, first_n = np.unique(N[sel], return_index=True)
+            _, first_n = unique(N[sel], return_index=True)
             sel = sel[np.sort(first_n)]
-            _, first_k = np.unique(newkey[sel], return_index=True)
+            _, first_k = unique(newkey[sel], return_index=True)
             sel = sel[np.sort(first_k)]
             busy = np.isin(N[sel], D[sel])
             sel = sel[~busy]
@@ -852,7 +853,7 @@ class _Repairer:
         m = len(t)
         if m < 2:
             return
-        _, group, gcount = np.unique(np.sort(t, axis=1), axis=0, return_inverse=True, return_counts=True)
+        _, group, gcount = unique_rows(np.sort(t, axis=1), return_inverse=True, return_counts=True)
         group = group.reshape(-1)
         if gcount.max() <= 1:
             return
@@ -992,7 +993,7 @@ class _Repairer:
                 # The split separates the edge iff its sheets end up with distinct (fan at lo, fan
                 # at hi) pairs. The material pairing assumes outward triangles; for an inverted
                 # part the other pairing is the one that separates (orientation is fixed later).
-                key = np.unique(np.stack([gi[first], label[c_lo[first]], label[c_hi[first]]], axis=1), axis=0)
+                key = unique_rows(np.stack([gi[first], label[c_lo[first]], label[c_hi[first]]], axis=1))
                 ncopies = np.bincount(key[:, 0], minlength=nm.size)
                 stuck = good & (ncopies < cnt // 2)
                 if not stuck.any():
@@ -1105,7 +1106,7 @@ class _Repairer:
         fl = np.flatnonzero(net)
         if fl.size:
             pts = self.tri_point(fl[_spread(fl.size)])
-            ncf = int(np.unique(comp[fl]).size)
+            ncf = int(unique(comp[fl]).size)
             self.add(
                 "inconsistent_orientation", "flipped", fl.size,
                 f"flipped {_plural(fl.size, 'triangle')} whose orientation disagreed with their neighbours "
@@ -1125,7 +1126,7 @@ class _Repairer:
         in_count = np.bincount(hto[bh], minlength=n)
         if out_count.max() > 1 or np.any(out_count != in_count):
             # boundary loops cannot be followed (non-manifold or inconsistent left-overs)
-            be = np.unique(inv[bh])
+            be = unique(inv[bh])
             edges = np.stack([keys[be] // max(n, 1), keys[be] % max(n, 1)], axis=1)
             nh = count_boundary_loops(edges, n)
             mids = 0.5 * (self.v[edges[:, 0]] + self.v[edges[:, 1]])
@@ -1153,7 +1154,7 @@ class _Repairer:
         # a loop through the same point twice (copies of a split vertex) is pinched: a fan
         # would leave two coincident edges there; such holes are left open
         g = self.geo[hfrom[bh]]
-        _, ginv, gcnt = np.unique(loop * (int(self.geo.max()) + 1) + g, return_inverse=True, return_counts=True)
+        _, ginv, gcnt = unique(loop * (int(self.geo.max()) + 1) + g, return_inverse=True, return_counts=True)
         pinched = np.zeros(nl, dtype=bool)
         pinched[loop[gcnt[ginv.reshape(-1)] > 1]] = True
         npinched = int(np.count_nonzero(closable & pinched))
@@ -1431,7 +1432,7 @@ def thin_regions(vertices, triangles, finest_cell):
     if thin.size == 0:
         return []
     tt = t[thin]
-    used, local = np.unique(tt.reshape(-1), return_inverse=True)
+    used, local = unique(tt.reshape(-1), return_inverse=True)
     local = local.reshape(-1, 3)
     k = thin.size
     rows = np.repeat(np.arange(k), 3)

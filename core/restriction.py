@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from .topology import face_table
+from .unique import unique, unique_rows
 
 COS_MARGIN = 0.01
 
@@ -102,7 +103,7 @@ def non_manifold_vertices(quads, n_vertices):
     if quads.shape[0] == 0:
         return bad
     e = np.sort(np.stack([quads, np.roll(quads, -1, axis=1)], axis=-1).reshape(-1, 2), axis=1)
-    uniq, inv, cnt = np.unique(e, axis=0, return_inverse=True, return_counts=True)
+    uniq, inv, cnt = unique_rows(e, return_inverse=True, return_counts=True)
     inv = inv.reshape(-1)
     bad[uniq[cnt > 2].ravel()] = True
     # fans: corners (quad, vertex) linked when their quads share a manifold edge at that vertex
@@ -132,7 +133,7 @@ def non_manifold_vertices(quads, n_vertices):
     cols = np.concatenate([match_a, match_b])
     g = coo_matrix((np.ones(rows.size), (rows, cols)), shape=(n_corner, n_corner))
     _, label = connected_components(g, directed=False)
-    pairs = np.unique(np.stack([corner_vertex, label], axis=1), axis=0)
+    pairs = unique_rows(np.stack([corner_vertex, label], axis=1))
     fans = np.bincount(pairs[:, 0], minlength=n_vertices)
     bad |= fans > 1
     return bad
@@ -178,13 +179,13 @@ def restrict(points, hexes, max_rounds=500):
         return alive[ft.owner] & (alive_count[ft.group] == 1)
 
     invalid = np.zeros(n_vertices, dtype=bool)
-    dirty = np.unique(hexes.ravel())
+    dirty = unique(hexes.ravel())
     deleted_total = 0
     rounds = 0
     while True:
         bmask = boundary_face_mask()
         if dirty.size:
-            faces = np.unique(inc[dirty].indices)
+            faces = unique(inc[dirty].indices)
             faces = faces[bmask[faces]]
             quads = ft.quads[faces]
             invalid[dirty] = _invalid_among(points, quads, dirty, n_vertices) if faces.size else False
@@ -202,11 +203,11 @@ def restrict(points, hexes, max_rounds=500):
         order = np.lexsort((qo, shared[qo], qv))
         qv, qo = qv[order], qo[order]
         first = np.r_[True, qv[1:] != qv[:-1]]
-        victims = np.unique(qo[first])
+        victims = unique(qo[first])
         alive[victims] = False
         np.subtract.at(alive_count, ft.group[(victims[:, None] * 6 + np.arange(6)).ravel()], 1)
         deleted_total += victims.size
-        dirty = np.unique(hexes[victims].ravel())
+        dirty = unique(hexes[victims].ravel())
         invalid[dirty] = False
     left = int(invalid.sum())
     return alive, {"rounds": rounds, "deleted": deleted_total, "invalid_left": left}

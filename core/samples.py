@@ -13,6 +13,8 @@ cut slightly into the material.
 
 import numpy as np
 
+from .unique import unique
+
 __all__ = [
     "icosphere",
     "uv_torus",
@@ -73,7 +75,7 @@ def _subdivide(vertices, triangles):
     e0 = triangles[:, [0, 1, 2]].T.reshape(-1)  # edge starts: (a, b, c) for all triangles
     e1 = triangles[:, [1, 2, 0]].T.reshape(-1)  # edge ends
     key = np.minimum(e0, e1) * nv + np.maximum(e0, e1)
-    uniq, inv = np.unique(key, return_inverse=True)
+    uniq, inv = unique(key, return_inverse=True)
     inv = np.asarray(inv).reshape(-1)
     lo, hi = uniq // nv, uniq % nv
     mid = 0.5 * (vertices[lo] + vertices[hi])
@@ -175,7 +177,7 @@ def box(size=(1.0, 1.0, 1.0), center=(0.0, 0.0, 0.0), subdivisions=1):
     lattice = np.concatenate(lattice)
     f = np.concatenate(faces)
     key = (lattice[:, 0] * (n[1] + 1) + lattice[:, 1]) * (n[2] + 1) + lattice[:, 2]
-    uniq, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    uniq, first, inv = unique(key, return_index=True, return_inverse=True)
     inv = np.asarray(inv).reshape(-1)
     f = inv[f]
     v = (lattice[first] / n - 0.5) * size + center

@@ -37,7 +37,10 @@ The reported point is a point of the intersection (mean of the segment hits).
 from dataclasses import dataclass
 
 import numpy as np
+
 from scipy.spatial import cKDTree
+
+from .unique import unique, unique_rows
 
 __all__ = ["SelfIntersections", "candidate_pairs", "find_self_intersections"]
 
@@ -80,7 +83,7 @@ def candidate_pairs(vertices, triangles, tol=0.0):
     rmax = float(r.max())
     floor = rmax * 2.0**-24 if rmax > 0 else 1.0
     level = np.floor(0.5 * np.log2(np.maximum(r, floor))).astype(np.int64)  # radius classes of ratio 4
-    classes = np.unique(level)
+    classes = unique(level)
     members = [np.flatnonzero(level == k) for k in classes]
     radii = [float(r[ids].max()) for ids in members]
     trees = [cKDTree(c[ids]) for ids in members]
@@ -272,7 +275,7 @@ def _crossing_edges(v, t, ids, tol):
     pairs, points = [], []
     for gi in cand:  # only at contacts between sheets: rare
         hs = order[gstart[gi]:gstart[gi] + gcount[gi]]
-        sheet_keys, sheet = np.unique(ikey[hs], return_inverse=True)
+        sheet_keys, sheet = unique(ikey[hs], return_inverse=True)
         if np.bincount(sheet).max() != 2 or np.bincount(sheet).min() != 2:
             continue  # index-level non-manifold or boundary edges: handled elsewhere
         h0 = hs[0]
@@ -331,7 +334,7 @@ def find_self_intersections(vertices, triangles, vertex_ids=None, tol=None):
     if len(t) < 2:
         return empty
     if tol is None:
-        used = v[np.unique(t)]
+        used = v[unique(t)]
         tol = 1e-12 * float(np.linalg.norm(used.max(axis=0) - used.min(axis=0)))
     ids = np.arange(len(v)) if vertex_ids is None else np.asarray(vertex_ids, dtype=np.int64)
     g = ids[t]  # geometric vertex ids per corner
@@ -389,5 +392,5 @@ def find_self_intersections(vertices, triangles, vertex_ids=None, tol=None):
         return empty
     fp = np.concatenate(found_pairs)
     pts = np.concatenate(found_points)
-    fp, first = np.unique(fp, axis=0, return_index=True)  # sorted lexicographically
+    fp, first = unique_rows(fp, return_index=True)  # sorted lexicographically
     return SelfIntersections(fp, pts[first])

@@ -16,10 +16,14 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from .topology import HEX_EDGES
+from .unique import unique
 
 
 def edge_graph(edges: np.ndarray, n: int) -> csr_matrix:
-    e = np.unique(np.sort(edges, axis=1), axis=0)
+    """Symmetric (n, n) adjacency of the node pairs ``edges`` (k, 2), each edge once."""
+    e = np.sort(np.asarray(edges, dtype=np.int64), axis=1)
+    key = unique(e[:, 0] * n + e[:, 1])  # the rows' lexicographic order
+    e = np.stack([key // n, key % n], axis=1)
     data = np.ones(2 * e.shape[0])
     return csr_matrix((data, (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
 

@@ -24,15 +24,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from .cellkeys import point_keys
 from .octree import LEAF, Octree
 from .recut import SPOT_BAND, low_spots
+from .unique import unique, unique_rows
 
 def leaves_containing(octree: Octree, points_grid) -> np.ndarray:
     """(n,) index of the leaf containing each point (grid units), -1 outside the root. A point
     on a face between leaves gets the leaf on its + side (the cell index is the floor)."""
     p = np.asarray(points_grid, dtype=np.float64).reshape(-1, 3)
     out = np.full(len(p), -1, dtype=np.int64)
-    for level in np.unique(octree.leaf_level).tolist():
+    for level in unique(octree.leaf_level).tolist():
         ijk = np.floor(p / float(octree.frame.cell_size(level))).astype(np.int64)
         state, leaf = octree.classify(level, ijk)
         hit = (state == LEAF) & (out < 0)
@@ -57,7 +59,7 @@ def coarse_leaves_of_spots(octree: Octree, sj, hexes, node_grid, band=SPOT_BAND)
     level = octree.leaf_level[leaf]
     finest = np.full(int(label.max()) + 1, -1, dtype=np.int64)
     np.maximum.at(finest, node_spot, level)
-    split = np.unique(leaf[level < finest[node_spot]])
+    split = unique(leaf[level < finest[node_spot]])
     return split[octree.leaf_level[split] < octree.frame.max_level]
 
 
@@ -66,8 +68,24 @@ def match_points(old_q, new_q) -> np.ndarray:
     it is not there. Exact integer comparison (dual coordinates in 1/125 grid units)."""
     old_q = np.asarray(old_q, dtype=np.int64).reshape(-1, 3)
     new_q = np.asarray(new_q, dtype=np.int64).reshape(-1, 3)
+    try:  # packed keys: a sort and a binary search instead of np.unique over rows (~10x faster)
+        old_k, new_k = point_keys(old_q), point_keys(new_q)
+    except ValueError:  # coordinates beyond the packing: compare rows
+        return _match_rows(old_q, new_q)
+    order = np.argsort(old_k, kind="stable")
+    sorted_k = old_k[order]
+    pos = np.searchsorted(sorted_k, new_k, side="right") - 1  # the last of equal old points
+    found = pos >= 0
+    found[found] = sorted_k[pos[found]] == new_k[found]
+    out = np.full(len(new_k), -1, dtype=np.int64)
+    out[found] = order[pos[found]]
+    return out
+
+
+def _match_rows(old_q, new_q):
+    """:func:`match_points` by ``np.unique`` over rows (any int64 coordinates)."""
     both = np.concatenate([old_q, new_q])
-    _, inverse = np.unique(both, axis=0, return_inverse=True)
+    _, inverse = unique_rows(both, return_inverse=True)
     inverse = inverse.reshape(-1)
     where_old = np.full(inverse.max() + 1 if inverse.size else 0, -1, dtype=np.int64)
     where_old[inverse[: len(old_q)]] = np.arange(len(old_q))

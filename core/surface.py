@@ -22,6 +22,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .errors import SurfaceError
+from .unique import unique
 
 __all__ = [
     "Surface",
@@ -94,7 +95,7 @@ def count_boundary_loops(boundary_edges, nvertices):
     """Number of holes: connected components of the graph formed by the boundary edges (E, 2)."""
     if len(boundary_edges) == 0:
         return 0
-    used, local = np.unique(boundary_edges.ravel(), return_inverse=True)
+    used, local = unique(boundary_edges.ravel(), return_inverse=True)
     local = local.reshape(-1, 2)
     k = len(used)
     graph = coo_matrix((np.ones(len(local)), (local[:, 0], local[:, 1])), shape=(k, k))
@@ -209,7 +210,7 @@ class Surface:
         hi = np.maximum(h[:, 0], h[:, 1])
         n = max(self.nvertices, 1)
         key = lo * n + hi
-        ukey, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+        ukey, inverse, counts = unique(key, return_inverse=True, return_counts=True)
         edges = np.stack([ukey // n, ukey % n], axis=1)
         return edges, inverse.reshape(-1), counts
 
@@ -284,7 +285,7 @@ class Surface:
         """(2, 3) ``[min, max]`` corner of the axis-aligned bounding box of the referenced vertices."""
         if self.ntriangles == 0:
             return np.zeros((2, 3)) if self.nvertices == 0 else np.stack([self.vertices.min(0), self.vertices.max(0)])
-        used = self.vertices[np.unique(self.triangles)]
+        used = self.vertices[unique(self.triangles)]
         return np.stack([used.min(axis=0), used.max(axis=0)])
 
     @cached_property

@@ -67,7 +67,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from scipy.spatial import cKDTree
+
+from .unique import unique
 
 __all__ = [
     "ThicknessRays",
@@ -202,13 +205,13 @@ class _TriangleSet:
 
 def _near_voxels(cvox, dims):
     """Sorted keys of the voxels holding a centroid or adjacent (26-neighbourhood) to one."""
-    occ = np.unique(cvox[:, 0] + dims[0] * (cvox[:, 1] + dims[1] * cvox[:, 2]))
+    occ = unique(cvox[:, 0] + dims[0] * (cvox[:, 1] + dims[1] * cvox[:, 2]))
     occ_xyz = np.stack(
         [occ % dims[0], (occ // dims[0]) % dims[1], occ // (dims[0] * dims[1])], axis=1
     )
     off = np.array([[a, b, c] for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)])
     near_xyz = (occ_xyz[:, None, :] + off[None, :, :]).reshape(-1, 3)
-    return np.unique(near_xyz[:, 0] + dims[0] * (near_xyz[:, 1] + dims[1] * near_xyz[:, 2]))
+    return unique(near_xyz[:, 0] + dims[0] * (near_xyz[:, 1] + dims[1] * near_xyz[:, 2]))
 
 
 def _query_pairs(tree, ids, P, ray_of, radius, k_nn):

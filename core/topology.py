@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .unique import unique, unique_rows
+
 HEX_FACES = np.array(
     [
         [0, 3, 2, 1],  # z-
@@ -123,7 +125,7 @@ def conformity(hexes: np.ndarray) -> ConformityReport:
     nm = 0
     if bq.shape[0]:
         e = np.stack([bq, np.roll(bq, -1, axis=1)], axis=-1).reshape(-1, 2)
-        _, cnt = np.unique(np.sort(e, axis=1), axis=0, return_counts=True)
+        _, cnt = unique_rows(np.sort(e, axis=1), return_counts=True)
         nm = int((cnt != 2).sum())
     return ConformityReport(over, same, int(bq.shape[0]), nm)
 
@@ -138,7 +140,7 @@ def quad_surface_components(quads: np.ndarray) -> np.ndarray:
         return np.zeros(0, dtype=np.int64)
     e = np.sort(np.stack([quads, np.roll(quads, -1, axis=1)], axis=-1).reshape(-1, 2), axis=1)
     owner = np.repeat(np.arange(quads.shape[0]), 4)
-    _, edge_id = np.unique(e, axis=0, return_inverse=True)
+    _, edge_id = unique_rows(e, return_inverse=True)
     edge_id = edge_id.reshape(-1)
     n_e = int(edge_id.max()) + 1
     inc = coo_matrix((np.ones(owner.size), (owner, edge_id)), shape=(quads.shape[0], n_e)).tocsr()
@@ -153,8 +155,8 @@ def euler_characteristic(quads: np.ndarray) -> int:
     if quads.shape[0] == 0:
         return 0
     e = np.sort(np.stack([quads, np.roll(quads, -1, axis=1)], axis=-1).reshape(-1, 2), axis=1)
-    n_e = np.unique(e, axis=0).shape[0]
-    return int(np.unique(quads).size - n_e + quads.shape[0])
+    n_e = unique_rows(e).shape[0]
+    return int(unique(quads).size - n_e + quads.shape[0])
 
 
 def hex_components(hexes: np.ndarray) -> np.ndarray:

@@ -25,6 +25,7 @@ import math
 import numpy as np
 from scipy.sparse import csr_matrix
 
+from .parallel import map_blocks
 from .quality import CORNER_FRAME_NODES, scaled_jacobian
 
 
@@ -33,14 +34,36 @@ def _cross3(u, v):
     return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
 
 
+#: hexes per block of :func:`_frame_energy` (blocks run in parallel threads, :mod:`.parallel`)
+_BLOCK = 4096
+
+
 def _frame_energy(p, hexes, delta):
-    """Energy (scalar) and node gradient contributions ((K,8 frames,4 nodes,3)) per hex.
+    """Energy (scalar), the frames' nodes ``(K, 8, 4)`` and node gradient contributions
+    ``(K, 8 frames, 4 nodes, 3)`` of the hexes ``(K, 8)`` at points ``p`` (n, 3); ``delta``
+    (K,) regularisation per hex.
 
     Works on one contiguous (K, 8) array per coordinate (structure of arrays): about 2x faster
-    than (K, 8, 3) arrays whose last axis is too short for numpy's inner loops.
+    than (K, 8, 3) arrays whose last axis is too short for numpy's inner loops. Blocks of
+    hexes run in parallel threads; the per-frame energies are summed once, over the whole
+    array, so the value does not depend on the blocks.
     """
     nodes = hexes[:, CORNER_FRAME_NODES]  # (K,8,4): origin, a end, b end, c end
-    comp = [np.ascontiguousarray(p[:, k])[nodes] for k in range(3)]  # 3 x (K,8,4)
+    coords = [np.ascontiguousarray(p[:, k]) for k in range(3)]
+    eta = np.empty(nodes.shape[:2])
+    g = np.empty(nodes.shape + (3,))
+
+    def block(sl):
+        eta[sl], g[sl] = _frame_terms(coords, nodes[sl], delta[sl])
+
+    map_blocks(block, len(nodes), _BLOCK)
+    return float(eta.sum()), nodes, g
+
+
+def _frame_terms(coords, nodes, delta):
+    """Per-frame energies ``(k, 8)`` and gradients ``(k, 8, 4, 3)`` of one block (see
+    :func:`_frame_energy`); ``coords`` the three coordinate arrays of all points."""
+    comp = [x[nodes] for x in coords]  # 3 x (k,8,4)
     a = tuple(x[:, :, 1] - x[:, :, 0] for x in comp)
     b = tuple(x[:, :, 2] - x[:, :, 0] for x in comp)
     c = tuple(x[:, :, 3] - x[:, :, 0] for x in comp)
@@ -70,7 +93,7 @@ def _frame_energy(p, hexes, delta):
         g[:, :, 2, k] = g2
         g[:, :, 3, k] = g3
         g[:, :, 0, k] = -(g1 + g2 + g3)
-    return float(eta.sum()), nodes, g
+    return eta, g
 
 
 def dot_1d(a, b) -> float:

@@ -55,6 +55,23 @@ def test_match_points_finds_exact_integer_points_only():
     assert match_points(old, np.zeros((0, 3))).size == 0
 
 
+def test_match_points_packed_keys_agree_with_the_row_comparison():
+    """The packed-key search and the np.unique fallback (coordinates beyond 21 bits or
+    negative) give the same indices, including the last of repeated old points."""
+    from core.spot_refinement import _match_rows
+
+    rng = np.random.default_rng(3)
+    old = rng.integers(0, 3000, (5000, 3))
+    old = np.concatenate([old, old[:40]])  # repeated points: the last one is found
+    new = np.concatenate([old[rng.permutation(len(old))[:4000]], rng.integers(0, 3000, (1500, 3))])
+    expected = _match_rows(old, new)
+    assert np.array_equal(match_points(old, new), expected)
+    assert (expected >= 0).sum() >= 4000 and (expected[:40] >= 0).all()
+    assert np.array_equal(match_points(old - 10, new - 10), expected)  # negative: the fallback
+    big = np.array([[1 << 22, 0, 0], [1, 2, 3]])
+    assert match_points(big, big[::-1]).tolist() == [1, 0]
+
+
 def _by_grid_position(q, values):
     return {tuple(k): v for k, v in zip(np.asarray(q).tolist(), np.asarray(values).tolist())}
 

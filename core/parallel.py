@@ -1,0 +1,78 @@
+"""Blocked per-element kernels on the machine's cores: threads, same results as one thread.
+
+numpy releases the GIL inside its loops, so the blocks of a per-hex kernel (a few thousand
+hexes each) run in parallel threads. Every block writes its own slice of the output, and
+whatever a caller sums over blocks it sums in block order after they are done, so the result
+is bit for bit the one a single thread computes: the thread count changes the wall time,
+never the mesh.
+
+The work clock (:mod:`.workclock`) is charged by the caller's thread only (a worker thread
+does not see the caller's clock): a block function must not charge it; callers charge once per
+call (or per block, in block order) as before.
+
+``HEXMESH_THREADS`` (environment) sets the number of threads (1: everything in the calling
+thread); the default is the number of cores available to the process, at most
+``MAX_THREADS``.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+#: more threads than this did not pay on the per-hex kernels (numpy's own overhead per call)
+MAX_THREADS = 4
+
+_pool = None
+_pool_lock = threading.Lock()
+
+
+def thread_count() -> int:
+    """Threads the blocked kernels use: ``HEXMESH_THREADS`` or the available cores (<= MAX_THREADS)."""
+    env = os.environ.get("HEXMESH_THREADS", "").strip()
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            raise ValueError(f"HEXMESH_THREADS must be a positive integer, not {env!r}") from None
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    return max(1, min(MAX_THREADS, cores))
+
+
+def _executor(threads):
+    global _pool
+    with _pool_lock:
+        if _pool is None or _pool._max_workers != threads:
+            if _pool is not None:
+                _pool.shutdown(wait=False)
+            _pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="hexmesh-kernel")
+        return _pool
+
+
+def block_slices(n, block):
+    """``slice`` objects covering ``range(n)`` in blocks of ``block``."""
+    return [slice(s, min(s + block, n)) for s in range(0, n, block)]
+
+
+def map_blocks(fn, n, block):
+    """``[fn(slice) for slice in block_slices(n, block)]``, the blocks in parallel threads when
+    there are several (results in block order; the caller's ``np.errstate`` applies in the
+    threads too). A block function called from a worker thread runs its own blocks in that
+    thread (no nested waits on the pool)."""
+    slices = block_slices(n, block)
+    threads = thread_count()
+    if threads <= 1 or len(slices) <= 1 or threading.current_thread().name.startswith("hexmesh-kernel"):
+        return [fn(sl) for sl in slices]
+    err = np.geterr()
+
+    def run(sl):
+        with np.errstate(**err):
+            return fn(sl)
+
+    return list(_executor(threads).map(run, slices))
