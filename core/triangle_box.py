@@ -7,6 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from .parallel import map_blocks
+
+
+#: pairs per block (blocks run in parallel threads, :mod:`.parallel`; every pair on its own)
+_BLOCK = 32768
+
 
 def triangles_overlap_cubes(centres, half_sizes, v0, v1, v2) -> np.ndarray:
     """True where the triangle (v0, v1, v2) overlaps the cube ``|x - centre|_inf <= half``.
@@ -16,9 +22,21 @@ def triangles_overlap_cubes(centres, half_sizes, v0, v1, v2) -> np.ndarray:
     """
     c = np.asarray(centres, dtype=np.float64)
     h = np.broadcast_to(np.asarray(half_sizes, dtype=np.float64), (c.shape[0],))
-    a = np.asarray(v0, dtype=np.float64) - c
-    b = np.asarray(v1, dtype=np.float64) - c
-    d = np.asarray(v2, dtype=np.float64) - c
+    v0, v1, v2 = (np.asarray(v, dtype=np.float64) for v in (v0, v1, v2))
+    out = np.empty(c.shape[0], dtype=bool)
+
+    def block(sl):
+        out[sl] = _overlap(c[sl], h[sl], v0[sl], v1[sl], v2[sl])
+
+    map_blocks(block, c.shape[0], _BLOCK)
+    return out
+
+
+def _overlap(c, h, v0, v1, v2):
+    """:func:`triangles_overlap_cubes` of one block of pairs."""
+    a = v0 - c
+    b = v1 - c
+    d = v2 - c
     # 1) the cube's face normals: bounding-box overlap
     lo = np.minimum(np.minimum(a, b), d)
     hi = np.maximum(np.maximum(a, b), d)

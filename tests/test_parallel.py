@@ -98,3 +98,18 @@ def test_the_untangling_energy_is_bit_identical_on_one_and_two_threads(monkeypat
         out.append(_frame_energy(P, H, delta))
     assert out[0][0] == out[1][0]
     assert np.array_equal(out[0][1], out[1][1]) and np.array_equal(out[0][2], out[1][2])
+
+
+def test_triangle_cube_overlaps_are_the_same_on_one_and_two_threads(monkeypatch):
+    from core.triangle_box import _BLOCK, triangles_overlap_cubes
+
+    rng = np.random.default_rng(4)
+    n = 2 * _BLOCK + 11
+    centres = rng.uniform(0, 10, (n, 3))
+    tri = [centres + rng.normal(0, 1, (n, 3)) for _ in range(3)]
+    half = rng.uniform(0.1, 1.0, n)
+    out = []
+    for threads in ("1", "2"):
+        monkeypatch.setenv("HEXMESH_THREADS", threads)
+        out.append(triangles_overlap_cubes(centres, half, *tri))
+    assert np.array_equal(out[0], out[1]) and 0.2 < out[0].mean() < 0.9
