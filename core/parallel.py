@@ -1,7 +1,12 @@
 """Blocked per-element kernels on the machine's cores: threads, same results as one thread.
 
 numpy releases the GIL inside its loops, so the blocks of a per-hex kernel (a few thousand
-hexes each) run in parallel threads. Every block writes its own slice of the output, and
+hexes each) run in parallel threads. That pays only for kernels with much arithmetic per
+numpy call: measured on the bunny (authors' count, 15 work s, one vs two threads), the
+optimiser's energy 2.28 -> 1.72 s and the octree's triangle/cube tests 1.77 -> 1.32 s, but the
+quality kernels (about 30 small numpy calls per block of 2,048 hexes) got slower, 0.51 ->
+0.71 s (the threads queue for the GIL between calls), and the untangling energy on two blocks
+0.58 -> 0.64 s: those stay in one thread (quality) or use threads only from four blocks on. Every block writes its own slice of the output, and
 whatever a caller sums over blocks it sums in block order after they are done, so the result
 is bit for bit the one a single thread computes: the thread count changes the wall time,
 never the mesh.
@@ -60,14 +65,15 @@ def block_slices(n, block):
     return [slice(s, min(s + block, n)) for s in range(0, n, block)]
 
 
-def map_blocks(fn, n, block):
+def map_blocks(fn, n, block, min_blocks=2):
     """``[fn(slice) for slice in block_slices(n, block)]``, the blocks in parallel threads when
-    there are several (results in block order; the caller's ``np.errstate`` applies in the
-    threads too). A block function called from a worker thread runs its own blocks in that
-    thread (no nested waits on the pool)."""
+    there are at least ``min_blocks`` (results in block order; the caller's ``np.errstate``
+    applies in the threads too). A block function called from a worker thread runs its own
+    blocks in that thread (no nested waits on the pool)."""
     slices = block_slices(n, block)
     threads = thread_count()
-    if threads <= 1 or len(slices) <= 1 or threading.current_thread().name.startswith("hexmesh-kernel"):
+    if (threads <= 1 or len(slices) < max(2, min_blocks)
+            or threading.current_thread().name.startswith("hexmesh-kernel")):
         return [fn(sl) for sl in slices]
     err = np.geterr()
 

@@ -74,8 +74,6 @@ code behind ``vtkMeshQuality`` HexScaledJacobian / HexJacobian) and numerically 
 
 import numpy as np
 
-from .parallel import map_blocks
-
 __all__ = [
     "HEX_EDGES",
     "CORNER_FRAME_NODES",
@@ -287,6 +285,11 @@ def _block_frames(pts_t, hx_block):
     return jac, den, degen, l2
 
 
+def _blocks(n):
+    for start in range(0, n, _BLOCK):
+        yield slice(start, min(start + _BLOCK, n))
+
+
 def _frame_sj_from(jac, den, degen):
     with np.errstate(divide="ignore", invalid="ignore"):
         sj = jac / np.sqrt(den)
@@ -321,11 +324,8 @@ def frame_jacobians(points, hexes):
     pts, hx = _inputs(points, hexes)
     out = np.empty((len(hx), N_FRAMES))
     pts_t = np.ascontiguousarray(pts.T)
-
-    def block(sl):
+    for sl in _blocks(len(hx)):
         out[sl] = _block_frames(pts_t, hx[sl])[0].T
-
-    map_blocks(block, len(hx), _BLOCK)
     return out
 
 
@@ -334,12 +334,9 @@ def frame_scaled_jacobians(points, hexes):
     pts, hx = _inputs(points, hexes)
     out = np.empty((len(hx), N_FRAMES))
     pts_t = np.ascontiguousarray(pts.T)
-
-    def block(sl):
+    for sl in _blocks(len(hx)):
         jac, den, degen, _ = _block_frames(pts_t, hx[sl])
         out[sl] = _frame_sj_from(jac, den, degen).T
-
-    map_blocks(block, len(hx), _BLOCK)
     return out
 
 
@@ -362,8 +359,7 @@ def _element_sj(pts, hx):
     lmin = np.empty(len(hx))
     lmax = np.empty(len(hx))
     pts_t = np.ascontiguousarray(pts.T)
-
-    def block(sl):
+    for sl in _blocks(len(hx)):
         jac, den, degen, l2 = _block_frames(pts_t, hx[sl])
         with np.errstate(divide="ignore", invalid="ignore"):
             sj = jac / np.sqrt(den)
@@ -373,8 +369,6 @@ def _element_sj(pts, hx):
         bad[sl] = fail.any(axis=0)
         lmin[sl] = l2.min(axis=0)
         lmax[sl] = l2.max(axis=0)
-
-    map_blocks(block, len(hx), _BLOCK)
     return out, bad, lmin, lmax
 
 
@@ -383,13 +377,10 @@ def _edge_sq_minmax(pts, hx):
     lmin = np.empty(len(hx))
     lmax = np.empty(len(hx))
     pts_t = np.ascontiguousarray(pts.T)
-
-    def block(sl):
+    for sl in _blocks(len(hx)):
         l2 = _block_edges(pts_t, hx[sl])[1]
         lmin[sl] = l2.min(axis=0)
         lmax[sl] = l2.max(axis=0)
-
-    map_blocks(block, len(hx), _BLOCK)
     return lmin, lmax
 
 
@@ -412,13 +403,10 @@ def jacobian(points, hexes):
     pts, hx = _inputs(points, hexes)
     out = np.empty(len(hx))
     pts_t = np.ascontiguousarray(pts.T)
-
-    def block(sl):
+    for sl in _blocks(len(hx)):
         jac = _block_frames(pts_t, hx[sl])[0]
         jac[0] *= 1.0 / 64.0
         out[sl] = jac.min(axis=0)
-
-    map_blocks(block, len(hx), _BLOCK)
     return out
 
 
@@ -588,11 +576,8 @@ def edge_lengths(points, hexes):
     pts, hx = _inputs(points, hexes)
     out = np.empty((len(hx), 12))
     pts_t = np.ascontiguousarray(pts.T)
-
-    def block(sl):
+    for sl in _blocks(len(hx)):
         out[sl] = np.sqrt(_block_edges(pts_t, hx[sl])[1]).T
-
-    map_blocks(block, len(hx), _BLOCK)
     return out
 
 

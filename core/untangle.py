@@ -34,8 +34,11 @@ def _cross3(u, v):
     return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
 
 
-#: hexes per block of :func:`_frame_energy` (blocks run in parallel threads, :mod:`.parallel`)
+#: hexes per block of :func:`_frame_energy` (blocks of 4096 made it 2x faster than one
+#: array: 60k hexes 0.28 -> 0.13 s); from ``_MIN_THREADED_BLOCKS`` blocks on they run in
+#: parallel threads (:mod:`.parallel`: on two blocks the threads were slower)
 _BLOCK = 4096
+_MIN_THREADED_BLOCKS = 4
 
 
 def _frame_energy(p, hexes, delta):
@@ -56,7 +59,7 @@ def _frame_energy(p, hexes, delta):
     def block(sl):
         eta[sl], g[sl] = _frame_terms(coords, nodes[sl], delta[sl])
 
-    map_blocks(block, len(nodes), _BLOCK)
+    map_blocks(block, len(nodes), _BLOCK, min_blocks=_MIN_THREADED_BLOCKS)
     return float(eta.sum()), nodes, g
 
 

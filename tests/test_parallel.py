@@ -5,7 +5,7 @@ import threading
 import numpy as np
 import pytest
 
-from core import optimize, parallel, quality
+from core import optimize, parallel
 from core import workclock as wc
 
 
@@ -14,6 +14,13 @@ def _perturbed_cubes(m, seed=0):
     cube = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
     C = cube[None] + 0.2 * rng.standard_normal((m, 8, 3)) + rng.uniform(-50, 50, (m, 1, 3))
     return C.reshape(-1, 3), np.arange(8 * m).reshape(m, 8)
+
+
+def test_few_blocks_stay_in_the_calling_thread(monkeypatch):
+    monkeypatch.setenv("HEXMESH_THREADS", "2")
+    caller = threading.current_thread().name
+    names = parallel.map_blocks(lambda sl: threading.current_thread().name, 3, 1, min_blocks=4)
+    assert names == [caller] * 3
 
 
 def test_blocks_cover_the_range_in_order():
@@ -53,18 +60,6 @@ def test_a_bad_thread_count_is_refused(monkeypatch):
         parallel.thread_count()
 
 
-@pytest.mark.parametrize("kernel", ["scaled_jacobian", "frame_scaled_jacobians", "frame_jacobians", "jacobian",
-                                    "edge_ratio", "edge_lengths"])
-def test_quality_kernels_are_bit_identical_on_one_and_two_threads(monkeypatch, kernel):
-    P, H = _perturbed_cubes(3 * quality._BLOCK + 17)
-    fn = getattr(quality, kernel)
-    monkeypatch.setenv("HEXMESH_THREADS", "1")
-    one = fn(P, H)
-    monkeypatch.setenv("HEXMESH_THREADS", "2")
-    two = fn(P, H)
-    assert np.array_equal(one, two, equal_nan=True)
-
-
 def test_the_optimisers_energy_is_bit_identical_and_charged_alike(monkeypatch):
     """Energy and gradient of a global sweep region, and the work charged for them, do not
     depend on the thread count (blocks summed in block order; charges made by the caller)."""
@@ -90,7 +85,7 @@ def test_the_optimisers_energy_is_bit_identical_and_charged_alike(monkeypatch):
 def test_the_untangling_energy_is_bit_identical_on_one_and_two_threads(monkeypatch):
     from core.untangle import _BLOCK, _frame_energy
 
-    P, H = _perturbed_cubes(2 * _BLOCK + 9, seed=2)
+    P, H = _perturbed_cubes(4 * _BLOCK + 9, seed=2)  # five blocks: threaded
     delta = np.full(len(H), 1e-3)
     out = []
     for threads in ("1", "2"):
