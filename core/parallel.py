@@ -3,13 +3,14 @@
 numpy releases the GIL inside its loops, so the blocks of a per-hex kernel (a few thousand
 hexes each) run in parallel threads. That pays only for kernels with much arithmetic per
 numpy call: measured on the bunny (authors' count, 15 work s, one vs two threads), the
-optimiser's energy 2.28 -> 1.72 s and the octree's triangle/cube tests 1.77 -> 1.32 s, but the
-quality kernels (about 30 small numpy calls per block of 2,048 hexes) got slower, 0.51 ->
+optimiser's energy 2.28 -> 1.72 s and the octree's triangle/cube tests 1.77 -> 1.32 s, but
+the quality kernels (about 30 small numpy calls per block of 2,048 hexes) got slower, 0.51 ->
 0.71 s (the threads queue for the GIL between calls), and the untangling energy on two blocks
-0.58 -> 0.64 s: those stay in one thread (quality) or use threads only from four blocks on. Every block writes its own slice of the output, and
-whatever a caller sums over blocks it sums in block order after they are done, so the result
-is bit for bit the one a single thread computes: the thread count changes the wall time,
-never the mesh.
+0.58 -> 0.64 s: those stay in one thread (quality) or use threads only from four blocks on.
+
+Every block writes its own slice of the output, and whatever a caller sums over blocks it
+sums in block order after they are done, so the result is bit for bit the one a single
+thread computes: the thread count changes the wall time, never the mesh.
 
 The work clock (:mod:`.workclock`) is charged by the caller's thread only (a worker thread
 does not see the caller's clock): a block function must not charge it; callers charge once per
@@ -28,10 +29,12 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-#: more threads than this did not pay on the per-hex kernels (numpy's own overhead per call)
+#: a cap on the default thread count (measured on two cores only; the GIL is taken between
+#: numpy calls, so more threads than this are unlikely to pay on these block sizes)
 MAX_THREADS = 4
 
 _pool = None
+_pool_threads = 0
 _pool_lock = threading.Lock()
 
 
@@ -51,12 +54,14 @@ def thread_count() -> int:
 
 
 def _executor(threads):
-    global _pool
+    """The shared pool of ``threads`` workers (made again when the count changes)."""
+    global _pool, _pool_threads
     with _pool_lock:
-        if _pool is None or _pool._max_workers != threads:
+        if _pool is None or _pool_threads != threads:
             if _pool is not None:
                 _pool.shutdown(wait=False)
             _pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="hexmesh-kernel")
+            _pool_threads = threads
         return _pool
 
 
