@@ -50,12 +50,10 @@ Points closer to the surface than about 1e-12 times the model size may get eithe
 signed distance is then at rounding level anyway); points exactly on the surface get 0.
 """
 
-import os
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 
 from .errors import SurfaceError
+from .parallel import map_blocks, thread_count
 from .unique import unique
 
 __all__ = [
@@ -390,7 +388,7 @@ class TriangleSurfaceDistance:
         self.vertices = v
         self.triangles = t
         if workers is None or workers < 0:
-            workers = os.cpu_count() or 1
+            workers = thread_count()
         self.workers = max(1, int(workers))
         self.chunk_size = int(chunk_size)
         nv, m = len(v), len(t)
@@ -786,19 +784,12 @@ class TriangleSurfaceDistance:
         tri = np.empty(n, dtype=np.int64)
         feat = np.empty(n, dtype=np.int8)
 
-        def run(s):
-            e = min(n, s + self.chunk_size)
-            d, q, pos, f = self._closest_chunk(p[s:e], near)
-            dist[s:e], closest[s:e], tri[s:e], feat[s:e] = d, q, self._perm[pos], f
+        def run(sl):
+            d, q, pos, f = self._closest_chunk(p[sl], near)
+            dist[sl], closest[sl], tri[sl], feat[sl] = d, q, self._perm[pos], f
 
-        starts = range(0, n, self.chunk_size)
-        threads = min(self.workers, len(starts))
-        if threads <= 1:
-            for s in starts:
-                run(s)
-        else:  # numpy releases the GIL inside its loops: chunks run in parallel threads
-            with ThreadPoolExecutor(max_workers=threads) as pool:
-                list(pool.map(run, starts))
+        # numpy releases the GIL inside its loops: chunks run in parallel threads
+        map_blocks(run, n, self.chunk_size, threads=self.workers)
         return dist, closest, tri, feat
 
     def pseudo_normals(self, triangle, feature):

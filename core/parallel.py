@@ -70,13 +70,14 @@ def block_slices(n, block):
     return [slice(s, min(s + block, n)) for s in range(0, n, block)]
 
 
-def map_blocks(fn, n, block, min_blocks=2):
+def map_blocks(fn, n, block, min_blocks=2, threads=None):
     """``[fn(slice) for slice in block_slices(n, block)]``, the blocks in parallel threads when
     there are at least ``min_blocks`` (results in block order; the caller's ``np.errstate``
-    applies in the threads too). A block function called from a worker thread runs its own
-    blocks in that thread (no nested waits on the pool)."""
+    applies in the threads too). ``threads``: how many (default :func:`thread_count`). A block
+    function called from a worker thread runs its own blocks in that thread (no nested waits
+    on the pool)."""
     slices = block_slices(n, block)
-    threads = thread_count()
+    threads = thread_count() if threads is None else max(1, int(threads))
     if (threads <= 1 or len(slices) < max(2, min_blocks)
             or threading.current_thread().name.startswith("hexmesh-kernel")):
         return [fn(sl) for sl in slices]
