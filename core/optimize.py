@@ -130,7 +130,7 @@ from . import workclock as _wc
 from .coloring import conflict_graph, independent_sets
 from .errors import CancelledError
 from .maxmin import polish_min_sj
-from .parallel import block_slices, map_blocks
+from .parallel import imap_blocks
 from .topology import csr_pairs as _csr, gather_rows as _gather
 from .unique import unique
 from .untangle import dot_1d as _dot  # without BLAS (see the kernels' note)
@@ -1045,19 +1045,17 @@ class _GlobalSweep:
             eb, gb = _energy_terms(X[self.Hl[sl]], self.href[sl], self.opt.t_obj, o.untangle_jn,
                                    self.opt.log_spread, o.edge_weight, want_grad)
             e[sl] = eb
-            if not want_grad:
-                return None, time.perf_counter() - t0
-            idx = self.Hl[sl].ravel()
-            gn = [np.bincount(idx, weights=gb[:, :, k].ravel(), minlength=n_nodes) for k in range(3)]
-            return gn, time.perf_counter() - t0
+            return gb, time.perf_counter() - t0
 
-        parts = map_blocks(block, len(self.E), _BLOCK)
         g = np.zeros((n_nodes, 3)) if want_grad else None
-        for sl, (gn, seconds) in zip(block_slices(len(self.E), _BLOCK), parts):
+        # blocks in order, a few computed ahead (each node-sized accumulation stays here: one
+        # per block kept for all blocks took 7 GB on a 1M-hex mesh)
+        for sl, (gb, seconds) in imap_blocks(block, len(self.E), _BLOCK):
             _wc.charged("energy", sl.stop - sl.start, seconds)  # in block order, as one thread did
             if want_grad:
+                idx = self.Hl[sl].ravel()
                 for k in range(3):
-                    g[:, k] += gn[k]
+                    g[:, k] += np.bincount(idx, weights=gb[:, :, k].ravel(), minlength=n_nodes)
         if not want_grad:
             return float(e.sum()), None
         ga = g[self.act]

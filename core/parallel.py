@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import os
 import threading
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -88,3 +89,35 @@ def map_blocks(fn, n, block, min_blocks=2, threads=None):
             return fn(sl)
 
     return list(_executor(threads).map(run, slices))
+
+
+def imap_blocks(fn, n, block, window=None, threads=None):
+    """Like :func:`map_blocks`, but yields ``(slice, fn(slice))`` in block order with at most
+    ``window`` blocks (default: twice the threads) computed ahead, so that a caller folding
+    big per-block results in order holds only a few of them at once."""
+    slices = block_slices(n, block)
+    threads = thread_count() if threads is None else max(1, int(threads))
+    if threads <= 1 or len(slices) < 2 or threading.current_thread().name.startswith("hexmesh-kernel"):
+        for sl in slices:
+            yield sl, fn(sl)
+        return
+    err = np.geterr()
+
+    def run(sl):
+        with np.errstate(**err):
+            return fn(sl)
+
+    pool = _executor(threads)
+    ahead = max(1, int(window or 2 * threads))
+    pending = deque()
+    it = iter(slices)
+    for sl in it:
+        pending.append((sl, pool.submit(run, sl)))
+        if len(pending) >= ahead:
+            break
+    while pending:
+        sl, fut = pending.popleft()
+        nxt = next(it, None)
+        if nxt is not None:
+            pending.append((nxt, pool.submit(run, nxt)))
+        yield sl, fut.result()

@@ -108,3 +108,24 @@ def test_triangle_cube_overlaps_are_the_same_on_one_and_two_threads(monkeypatch)
         monkeypatch.setenv("HEXMESH_THREADS", threads)
         out.append(triangles_overlap_cubes(centres, half, *tri))
     assert np.array_equal(out[0], out[1]) and 0.2 < out[0].mean() < 0.9
+
+
+def test_imap_blocks_yields_in_order_and_computes_only_a_window_ahead(monkeypatch):
+    monkeypatch.setenv("HEXMESH_THREADS", "2")
+    started = []
+    lock = threading.Lock()
+
+    def fn(sl):
+        with lock:
+            started.append(sl.start)
+        return sl.start * 10
+
+    seen = []
+    for sl, value in parallel.imap_blocks(fn, 20, 1, window=3):
+        assert value == sl.start * 10
+        with lock:
+            assert len(started) <= len(seen) + 1 + 3  # the block yielded and at most 3 ahead
+        seen.append(sl.start)
+    assert seen == list(range(20)) and sorted(started) == list(range(20))
+    monkeypatch.setenv("HEXMESH_THREADS", "1")
+    assert [v for _, v in parallel.imap_blocks(fn, 4, 1)] == [0, 10, 20, 30]
