@@ -77,27 +77,18 @@ def map_blocks(fn, n, block, min_blocks=2, threads=None):
     applies in the threads too). ``threads``: how many (default :func:`thread_count`). A block
     function called from a worker thread runs its own blocks in that thread (no nested waits
     on the pool)."""
+    return [r for _, r in imap_blocks(fn, n, block, window=max(1, -(-n // block)), threads=threads,
+                                      min_blocks=min_blocks)]
+
+
+def imap_blocks(fn, n, block, window=None, threads=None, min_blocks=2):
+    """Like :func:`map_blocks`, but yields ``(slice, fn(slice))`` in block order with at most
+    ``window`` blocks (default: twice the threads) computed ahead of the one yielded, so that a
+    caller folding big per-block results in order holds only a few of them at once."""
     slices = block_slices(n, block)
     threads = thread_count() if threads is None else max(1, int(threads))
     if (threads <= 1 or len(slices) < max(2, min_blocks)
             or threading.current_thread().name.startswith("hexmesh-kernel")):
-        return [fn(sl) for sl in slices]
-    err = np.geterr()
-
-    def run(sl):
-        with np.errstate(**err):
-            return fn(sl)
-
-    return list(_executor(threads).map(run, slices))
-
-
-def imap_blocks(fn, n, block, window=None, threads=None):
-    """Like :func:`map_blocks`, but yields ``(slice, fn(slice))`` in block order with at most
-    ``window`` blocks (default: twice the threads) computed ahead, so that a caller folding
-    big per-block results in order holds only a few of them at once."""
-    slices = block_slices(n, block)
-    threads = thread_count() if threads is None else max(1, int(threads))
-    if threads <= 1 or len(slices) < 2 or threading.current_thread().name.startswith("hexmesh-kernel"):
         for sl in slices:
             yield sl, fn(sl)
         return
@@ -110,14 +101,11 @@ def imap_blocks(fn, n, block, window=None, threads=None):
     pool = _executor(threads)
     ahead = max(1, int(window or 2 * threads))
     pending = deque()
-    it = iter(slices)
-    for sl in it:
+    for sl in slices:
         pending.append((sl, pool.submit(run, sl)))
-        if len(pending) >= ahead:
-            break
+        if len(pending) > ahead:
+            done, fut = pending.popleft()
+            yield done, fut.result()
     while pending:
-        sl, fut = pending.popleft()
-        nxt = next(it, None)
-        if nxt is not None:
-            pending.append((nxt, pool.submit(run, nxt)))
-        yield sl, fut.result()
+        done, fut = pending.popleft()
+        yield done, fut.result()
