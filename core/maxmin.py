@@ -20,8 +20,15 @@ gets its own ``t_k`` (the LP maximises ``sum_k t_k``, which is block-separable: 
 reaches its own first-order optimum), its own trust radius (kept per node, a cluster uses the
 smallest of its nodes') and its own decision: a cluster's step is kept only if, evaluated
 exactly, the minimum SJ of its hexes rises and none of its hexes' edge ratios exceeds
-``max(old ratio, edge_ratio_cap)``; its radius then grows by 1.5, otherwise it halves, and
-clusters whose radius falls below ``min_radius`` leave the LP. One spot stuck at a local
+``max(old ratio, edge_ratio_cap)``. A cluster that rejects the full step tries 1/2 and then
+1/4 of it in the same iteration (``STEP_FRACTIONS``: a few SJ evaluations of its hexes instead
+of another LP); its radius grows by 1.5 after a full step, becomes the fraction that worked
+after a shortened one, and drops to 1/8 when none worked; clusters whose radius falls below
+``min_radius`` leave the LP. Measured on the first polish of three runs (same input, same
+wall time): bumpy_torus at the authors' count (211k hexes, budget-bound) 0.5056 -> 0.5617 in
+40 s with whole steps only (210 of 658 cluster steps rejected, each costing an LP), 0.5650
+with the fractions; the bunny at default density converged in 1.9 s instead of 3.1 s
+(0.5384 / 0.5388), at the authors' count in 6.0 s / 6.3 s (both 0.5676). One spot stuck at a local
 max-min point no longer blocks (or shrinks the steps of) all the others, as a single ``t``
 did: at 60 s, glass2 0.600 -> 0.603 and 0.564 -> 0.570 at the authors' count, bunny's polish
 converging in 4 s instead of 6 s. A cluster's hexes never get worse than its old minimum,
@@ -55,6 +62,8 @@ _q = _wc.Metered(_quality, ("scaled_jacobian", "frame_scaled_jacobians", "edge_r
                             "selected_frame_scaled_jacobian_gradients"))
 
 GROW, SHRINK = 1.5, 0.5
+#: fractions of an LP step tried in turn until a cluster accepts one (see :func:`polish_min_sj`)
+STEP_FRACTIONS = (1.0, 0.5, 0.25)
 #: The LP's edge-ratio rows use the limits times this (their linearisation error stays inside).
 LP_EDGE_MARGIN = 0.98
 #: Interior-point iterations per LP solve (they usually take 20-40); a solve that hits the limit
@@ -181,6 +190,52 @@ def _worst_clusters(sj, nodes, affected, node_cl, hex_cl, r_cl, frame_sj, row_li
     return _keep_clusters(live, nodes, affected, node_cl, hex_cl, r_cl, frame_sj)
 
 
+def _shortened_steps(P, nodes, dx, on_surface, project, HA, hex_cl, node_cl, n_cl, sj_old, er_old,
+                     edge_ratio_cap):
+    """The longest of the LP step's fractions ``STEP_FRACTIONS`` that each cluster accepts.
+
+    ``P`` (V, 3) current points (the rows ``nodes`` are overwritten while trying); ``dx`` (n,
+    3) the LP's displacement of ``nodes`` (surface nodes' moves are projected); ``HA`` the
+    affected hexes with their cluster ``hex_cl`` (of ``n_cl``; ``node_cl`` that of the nodes), ``sj_old``/``er_old`` their SJ and edge
+    ratio now. A fraction is accepted for a cluster when, evaluated exactly, the minimum SJ of
+    its hexes rises and none of them passes ``max(old edge ratio, edge_ratio_cap)``; shorter
+    fractions are tried only for the clusters no longer one accepted. Returns ``(points of
+    nodes (n, 3), SJ (a,), edge ratio (a,) of HA at the accepted fractions (old values where
+    none), fraction per cluster (0: none), cluster hit the edge-ratio cap at some fraction)``.
+    """
+    start = P[nodes].copy()
+    out = start.copy()
+    sj_keep, er_keep = sj_old.copy(), er_old.copy()
+    fraction = np.zeros(n_cl)
+    cap_hit = np.zeros(n_cl, dtype=bool)
+    min_old = np.full(n_cl, np.inf)
+    np.minimum.at(min_old, hex_cl, sj_old)
+    for f in STEP_FRACTIONS:
+        open_cl = fraction == 0
+        if not open_cl.any():
+            break
+        moving = open_cl[node_cl]
+        P[nodes[moving]] = start[moving] + f * dx[moving]
+        surf = moving & on_surface
+        if surf.any():
+            with _wc.timed("project", int(surf.sum())):
+                P[nodes[surf]] = np.asarray(project(P[nodes[surf]]), dtype=np.float64)
+        hx = np.flatnonzero(open_cl[hex_cl])
+        sj_new = _q.scaled_jacobian(P, HA[hx])
+        er_new = _q.edge_ratio(P, HA[hx])
+        cl = hex_cl[hx]
+        min_new = np.full(n_cl, np.inf)
+        np.minimum.at(min_new, cl, sj_new)
+        over_cap = np.bincount(cl, er_new > np.maximum(er_old[hx], edge_ratio_cap), minlength=n_cl) > 0
+        cap_hit |= open_cl & over_cap
+        good = open_cl & (min_new > min_old) & ~over_cap
+        fraction[good] = f
+        on_good = good[cl]
+        sj_keep[hx[on_good]], er_keep[hx[on_good]] = sj_new[on_good], er_new[on_good]
+        out[good[node_cl]] = P[nodes[good[node_cl]]]
+    return out, sj_keep, er_keep, fraction, cap_hit
+
+
 def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_ratio_cap=6.0,
                   edge_ratio_soft=4.0, soft_fraction=0.008, delta=0.03, delta_c=0.15, radius=0.05,
                   max_radius=0.3, min_radius=1e-4, max_rows=MAX_ROWS,
@@ -196,7 +251,8 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
     Stops when every cluster's trust radius is below ``min_radius`` (first-order max-min points), after
     ``max_iterations``, at the deadline, or when some hex is inverted (the polish needs a valid
     mesh). The report has ``min_sj_before``/``after``, ``iterations``, ``accepted``,
-    ``rejected_min`` (the exact min did not rise), ``rejected_edge_ratio``, ``lp_failures``,
+    ``accepted_shortened`` (of them, at a fraction of the LP step), ``rejected_min`` (the exact
+    min did not rise at any fraction), ``rejected_edge_ratio``, ``lp_failures``,
     ``max_clusters`` (active clusters), ``max_lp_clusters`` (clusters in one LP, see
     ``max_rows``), ``seconds`` and ``stop_reason``; ``accepted`` and the rejections count
     cluster steps.
@@ -214,7 +270,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
     H = np.asarray(hexes, dtype=np.int64)
     movable = np.asarray(movable, dtype=bool)
     surface = np.asarray(surface, dtype=bool)
-    report = {"iterations": 0, "accepted": 0, "rejected_min": 0, "rejected_edge_ratio": 0, "lp_failures": 0,
+    report = {"iterations": 0, "accepted": 0, "accepted_shortened": 0, "rejected_min": 0, "rejected_edge_ratio": 0, "lp_failures": 0,
               "max_clusters": 0, "max_lp_clusters": 0}
     if len(H) == 0:
         report.update(min_sj_before=1.0, min_sj_after=1.0, seconds=0.0, stop_reason="empty mesh")
@@ -308,23 +364,14 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         for d in range(3):
             has = n_var > d
             dx[has] += (y[offset[:-1][has] + d] * h[has])[:, None] * basis[has, :, d]
-        before = P[nodes]
-        P[nodes] += dx
-        if on_s.any():
-            with _wc.timed("project", int(on_s.sum())):
-                P[nodes[on_s]] = np.asarray(project(P[nodes[on_s]]), dtype=np.float64)
-        sj_new = _q.scaled_jacobian(P, HA)
-        er_new = _q.edge_ratio(P, HA)
-        # every cluster is judged on its own hexes (clusters share no hex: the decisions are exact)
+        before = P[nodes].copy()
+        P[nodes], sj_keep, er_keep, fraction, cap_hit = _shortened_steps(
+            P, nodes, dx, on_s, project, HA, hex_cl, node_cl, n_cl, sj[affected], er[affected], edge_ratio_cap)
+        ok = fraction > 0
         min_old = np.full(n_cl, np.inf)
-        min_new = np.full(n_cl, np.inf)
         np.minimum.at(min_old, hex_cl, sj[affected])
-        np.minimum.at(min_new, hex_cl, sj_new)
-        over_cap = np.bincount(hex_cl, er_new > np.maximum(er[affected], edge_ratio_cap), minlength=n_cl) > 0
-        soft_change = (np.bincount(hex_cl, er_new > edge_ratio_soft, minlength=n_cl)
+        soft_change = (np.bincount(hex_cl, er_keep > edge_ratio_soft, minlength=n_cl)
                        - np.bincount(hex_cl, er[affected] > edge_ratio_soft, minlength=n_cl)).astype(np.int64)
-        rises = min_new > min_old
-        ok = rises & ~over_cap
         # the count above the soft ratio may not pass its limit: clusters that add to it go
         # worst first while it lasts
         adds = ok & (soft_change > 0)
@@ -334,15 +381,19 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         ok[order[~fits]] = False
         over_soft = adds & ~ok
         report["accepted"] += int(ok.sum())
-        report["rejected_edge_ratio"] += int((over_cap | over_soft).sum())
-        report["rejected_min"] += int((~rises & ~over_cap).sum())
+        report["accepted_shortened"] += int((ok & (fraction < 1.0)).sum())
+        report["rejected_edge_ratio"] += int((over_soft | (cap_hit & ~ok)).sum())
+        report["rejected_min"] += int((~ok & ~cap_hit & ~over_soft).sum())
         keep_node = ok[node_cl]
         keep_hex = ok[hex_cl]
         P[nodes[~keep_node]] = before[~keep_node]  # rejected clusters go back
-        sj[affected[keep_hex]] = sj_new[keep_hex]
-        er[affected[keep_hex]] = er_new[keep_hex]
+        sj[affected[keep_hex]] = sj_keep[keep_hex]
+        er[affected[keep_hex]] = er_keep[keep_hex]
         n_soft += int(soft_change[ok].sum())
-        node_radius[nodes] = np.where(keep_node, np.minimum(r_cl[node_cl] * GROW, max_radius),
-                                      r_cl[node_cl] * SHRINK)
+        # trust radius: grows after a full step, becomes the step that worked after a shortened
+        # one, and shrinks below the shortest fraction tried after none
+        r_new = np.where(fraction >= 1.0, np.minimum(r_cl * GROW, max_radius),
+                         np.where(ok, r_cl * fraction, r_cl * STEP_FRACTIONS[-1] * SHRINK))
+        node_radius[nodes] = r_new[node_cl]
     report.update(min_sj_after=float(sj.min()), seconds=round(time.perf_counter() - t0, 4), stop_reason=stop)
     return P, report

@@ -217,3 +217,23 @@ def test_separate_bad_spots_are_independent_clusters_and_both_get_fixed():
     for a in around:
         assert sj2[a].min() > 0.9, sj2[a].min()
     assert rep["max_lp_clusters"] == 2 and rep1["max_lp_clusters"] == 1 and rep1["max_clusters"] == 2
+
+
+def test_a_rejected_lp_step_is_retried_shorter_in_the_same_iteration(monkeypatch):
+    # with a large trust radius the LP's full steps overshoot; trying 1/2 and 1/4 of them
+    # (exact SJ checks, no new LP) keeps most iterations instead of spending one LP per rejection
+    from core import maxmin
+
+    pts, hexes, boundary = valid_perturbed_grid()
+    args = (pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals)
+    kw = dict(radius=0.3, max_radius=0.3, max_iterations=10)
+    out, short = polish_min_sj(*args, **kw)
+    monkeypatch.setattr(maxmin, "STEP_FRACTIONS", (1.0,))
+    out_full, full = polish_min_sj(*args, **kw)
+    assert full["accepted_shortened"] == 0 and full["rejected_min"] >= 4
+    assert short["accepted_shortened"] >= 2 and short["rejected_min"] < full["rejected_min"]
+    assert short["accepted"] > full["accepted"]
+    assert short["min_sj_after"] > full["min_sj_after"] + 0.05
+    for o in (out, out_full):
+        assert scaled_jacobian(o, hexes).min() >= scaled_jacobian(pts, hexes).min()
+    assert short["min_sj_after"] == pytest.approx(scaled_jacobian(out, hexes).min())
