@@ -190,6 +190,21 @@ def _worst_clusters(sj, nodes, affected, node_cl, hex_cl, r_cl, frame_sj, row_li
     return _keep_clusters(live, nodes, affected, node_cl, hex_cl, r_cl, frame_sj)
 
 
+def next_radius(radius, fraction, kept, over_soft, max_radius):
+    """Trust radius per cluster after an iteration (all arrays per cluster).
+
+    ``fraction``: the longest fraction of the LP step the cluster accepted (0: none, see
+    :func:`_shortened_steps`); ``kept``: the step was kept; ``over_soft``: accepted but turned
+    away by the soft edge-ratio limit. A kept full step grows the radius by ``GROW`` (at most
+    ``max_radius``), a kept shortened one sets it to the fraction that worked; a cluster
+    turned away by the soft limit (its step was good) halves it; one that accepted no
+    fraction shrinks it below the shortest fraction tried (``STEP_FRACTIONS[-1] * SHRINK``).
+    """
+    return np.where(over_soft, radius * SHRINK, np.where(
+        ~kept, radius * STEP_FRACTIONS[-1] * SHRINK,
+        np.where(fraction >= 1.0, np.minimum(radius * GROW, max_radius), radius * fraction)))
+
+
 def _shortened_steps(P, nodes, dx, on_surface, project, HA, hex_cl, node_cl, n_cl, sj_old, er_old,
                      edge_ratio_cap):
     """The longest of the LP step's fractions ``STEP_FRACTIONS`` that each cluster accepts.
@@ -390,10 +405,6 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         sj[affected[keep_hex]] = sj_keep[keep_hex]
         er[affected[keep_hex]] = er_keep[keep_hex]
         n_soft += int(soft_change[ok].sum())
-        # trust radius: grows after a full step, becomes the step that worked after a shortened
-        # one, and shrinks below the shortest fraction tried after none
-        r_new = np.where(fraction >= 1.0, np.minimum(r_cl * GROW, max_radius),
-                         np.where(ok, r_cl * fraction, r_cl * STEP_FRACTIONS[-1] * SHRINK))
-        node_radius[nodes] = r_new[node_cl]
+        node_radius[nodes] = next_radius(r_cl, fraction, ok, over_soft, max_radius)[node_cl]
     report.update(min_sj_after=float(sj.min()), seconds=round(time.perf_counter() - t0, 4), stop_reason=stop)
     return P, report

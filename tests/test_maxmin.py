@@ -237,3 +237,17 @@ def test_a_rejected_lp_step_is_retried_shorter_in_the_same_iteration(monkeypatch
     for o in (out, out_full):
         assert scaled_jacobian(o, hexes).min() >= scaled_jacobian(pts, hexes).min()
     assert short["min_sj_after"] == pytest.approx(scaled_jacobian(out, hexes).min())
+
+
+def test_trust_radius_follows_the_step_that_was_kept():
+    from core.maxmin import GROW, SHRINK, STEP_FRACTIONS, next_radius
+
+    r = np.full(5, 0.1)
+    fraction = np.array([1.0, 0.5, 0.0, 1.0, 1.0])
+    kept = np.array([True, True, False, False, True])
+    over_soft = np.array([False, False, False, True, False])
+    out = next_radius(r, fraction, kept, over_soft, max_radius=0.12)
+    # full step: grows (capped); 1/2 step: the half that worked; none: below the shortest
+    # fraction tried; a good step turned away by the soft edge-ratio limit halves (never grows)
+    assert out == pytest.approx([min(0.1 * GROW, 0.12), 0.05, 0.1 * STEP_FRACTIONS[-1] * SHRINK, 0.1 * SHRINK,
+                                 min(0.1 * GROW, 0.12)])
