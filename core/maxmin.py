@@ -28,8 +28,9 @@ after a shortened one, and drops to 1/8 when none worked; clusters whose radius 
 wall time): bumpy_torus at the authors' count (211k hexes, budget-bound) 0.5056 -> 0.5617 in
 40 s with whole steps only (210 of 658 cluster steps rejected, each costing an LP), 0.5650
 with the fractions; the bunny at default density converged in 1.9 s instead of 3.1 s
-(0.5384 / 0.5388), at the authors' count in 6.0 s / 6.3 s (both 0.5676). One spot stuck at a local
-max-min point no longer blocks (or shrinks the steps of) all the others, as a single ``t``
+(0.5384 / 0.5388), at the authors' count in 6.0 s / 6.3 s (both 0.5676). On the two
+benchmark tables the final minima were the same on average (README, Status). One spot stuck
+at a local max-min point no longer blocks (or shrinks the steps of) all the others, as a single ``t``
 did: at 60 s, glass2 0.600 -> 0.603 and 0.564 -> 0.570 at the authors' count, bunny's polish
 converging in 4 s instead of 6 s. A cluster's hexes never get worse than its old minimum,
 so the global minimum SJ never decreases; the number of hexes above ``edge_ratio_soft`` may
@@ -211,10 +212,12 @@ def _shortened_steps(P, nodes, dx, on_surface, project, HA, hex_cl, node_cl, n_c
 
     ``P`` (V, 3) current points (the rows ``nodes`` are overwritten while trying); ``dx`` (n,
     3) the LP's displacement of ``nodes`` (surface nodes' moves are projected); ``HA`` the
-    affected hexes with their cluster ``hex_cl`` (of ``n_cl``; ``node_cl`` that of the nodes), ``sj_old``/``er_old`` their SJ and edge
-    ratio now. A fraction is accepted for a cluster when, evaluated exactly, the minimum SJ of
-    its hexes rises and none of them passes ``max(old edge ratio, edge_ratio_cap)``; shorter
-    fractions are tried only for the clusters no longer one accepted. Returns ``(points of
+    affected hexes with their cluster ``hex_cl`` (of ``n_cl``; ``node_cl``: the nodes'
+    clusters), ``sj_old``/``er_old`` their SJ and edge ratio now. A fraction is accepted for a
+    cluster when, evaluated exactly, the minimum SJ of its hexes rises and none of them passes
+    ``max(old edge ratio, edge_ratio_cap)`` (clusters share no hex: the decisions are exact and
+    independent); shorter fractions are tried only for the clusters that have not accepted
+    one yet. Returns ``(points of
     nodes (n, 3), SJ (a,), edge ratio (a,) of HA at the accepted fractions (old values where
     none), fraction per cluster (0: none), cluster hit the edge-ratio cap at some fraction)``.
     """
@@ -285,8 +288,8 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
     H = np.asarray(hexes, dtype=np.int64)
     movable = np.asarray(movable, dtype=bool)
     surface = np.asarray(surface, dtype=bool)
-    report = {"iterations": 0, "accepted": 0, "accepted_shortened": 0, "rejected_min": 0, "rejected_edge_ratio": 0, "lp_failures": 0,
-              "max_clusters": 0, "max_lp_clusters": 0}
+    report = {"iterations": 0, "accepted": 0, "accepted_shortened": 0, "rejected_min": 0, "rejected_edge_ratio": 0,
+              "lp_failures": 0, "max_clusters": 0, "max_lp_clusters": 0}
     if len(H) == 0:
         report.update(min_sj_before=1.0, min_sj_after=1.0, seconds=0.0, stop_reason="empty mesh")
         return P, report

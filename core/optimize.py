@@ -1197,7 +1197,8 @@ def _merge_polish_reports(reports):
     if not reports:
         return None
     merged = {k: sum(r[k] for r in reports)
-              for k in ("iterations", "accepted", "accepted_shortened", "rejected_min", "rejected_edge_ratio", "lp_failures")}
+              for k in ("iterations", "accepted", "accepted_shortened", "rejected_min", "rejected_edge_ratio",
+                        "lp_failures")}
     merged.update(max_clusters=max(r["max_clusters"] for r in reports),
                   max_lp_clusters=max(r["max_lp_clusters"] for r in reports),
                   min_sj_before=reports[0]["min_sj_before"], min_sj_after=reports[-1]["min_sj_after"],
