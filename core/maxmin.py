@@ -206,14 +206,15 @@ def next_radius(radius, fraction, kept, over_soft, max_radius):
         np.where(fraction >= 1.0, np.minimum(radius * GROW, max_radius), radius * fraction)))
 
 
-def _shortened_steps(P, nodes, dx, on_surface, project, HA, hex_cl, node_cl, n_cl, sj_old, er_old,
+def _shortened_steps(P, nodes, start, dx, on_surface, project, HA, hex_cl, node_cl, min_old, sj_old, er_old,
                      edge_ratio_cap):
     """The longest of the LP step's fractions ``STEP_FRACTIONS`` that each cluster accepts.
 
-    ``P`` (V, 3) current points (the rows ``nodes`` are overwritten while trying); ``dx`` (n,
-    3) the LP's displacement of ``nodes`` (surface nodes' moves are projected); ``HA`` the
-    affected hexes with their cluster ``hex_cl`` (of ``n_cl``; ``node_cl``: the nodes'
-    clusters), ``sj_old``/``er_old`` their SJ and edge ratio now. A fraction is accepted for a
+    ``P`` (V, 3) points (the rows ``nodes`` are overwritten while trying), ``start`` the
+    current positions of ``nodes``, ``dx`` (n, 3) their LP displacement (surface nodes' moves
+    are projected); ``HA`` the affected hexes with their cluster ``hex_cl`` (``node_cl``: the
+    nodes' clusters; ``min_old`` the clusters' minimum SJ now), ``sj_old``/``er_old`` the
+    hexes' SJ and edge ratio now. A fraction is accepted for a
     cluster when, evaluated exactly, the minimum SJ of its hexes rises and none of them passes
     ``max(old edge ratio, edge_ratio_cap)`` (clusters share no hex: the decisions are exact and
     independent); shorter fractions are tried only for the clusters that have not accepted
@@ -221,13 +222,11 @@ def _shortened_steps(P, nodes, dx, on_surface, project, HA, hex_cl, node_cl, n_c
     nodes (n, 3), SJ (a,), edge ratio (a,) of HA at the accepted fractions (old values where
     none), fraction per cluster (0: none), cluster hit the edge-ratio cap at some fraction)``.
     """
-    start = P[nodes].copy()
+    n_cl = len(min_old)
     out = start.copy()
     sj_keep, er_keep = sj_old.copy(), er_old.copy()
     fraction = np.zeros(n_cl)
     cap_hit = np.zeros(n_cl, dtype=bool)
-    min_old = np.full(n_cl, np.inf)
-    np.minimum.at(min_old, hex_cl, sj_old)
     for f in STEP_FRACTIONS:
         open_cl = fraction == 0
         if not open_cl.any():
@@ -383,11 +382,12 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
             has = n_var > d
             dx[has] += (y[offset[:-1][has] + d] * h[has])[:, None] * basis[has, :, d]
         before = P[nodes].copy()
-        P[nodes], sj_keep, er_keep, fraction, cap_hit = _shortened_steps(
-            P, nodes, dx, on_s, project, HA, hex_cl, node_cl, n_cl, sj[affected], er[affected], edge_ratio_cap)
-        ok = fraction > 0
         min_old = np.full(n_cl, np.inf)
         np.minimum.at(min_old, hex_cl, sj[affected])
+        P[nodes], sj_keep, er_keep, fraction, cap_hit = _shortened_steps(
+            P, nodes, before, dx, on_s, project, HA, hex_cl, node_cl, min_old, sj[affected], er[affected],
+            edge_ratio_cap)
+        ok = fraction > 0
         soft_change = (np.bincount(hex_cl, er_keep > edge_ratio_soft, minlength=n_cl)
                        - np.bincount(hex_cl, er[affected] > edge_ratio_soft, minlength=n_cl)).astype(np.int64)
         # the count above the soft ratio may not pass its limit: clusters that add to it go
