@@ -74,6 +74,8 @@ code behind ``vtkMeshQuality`` HexScaledJacobian / HexJacobian) and numerically 
 
 import numpy as np
 
+from .parallel import block_slices
+
 __all__ = [
     "HEX_EDGES",
     "CORNER_FRAME_NODES",
@@ -285,11 +287,6 @@ def _block_frames(pts_t, hx_block):
     return jac, den, degen, l2
 
 
-def _blocks(n):
-    for start in range(0, n, _BLOCK):
-        yield slice(start, min(start + _BLOCK, n))
-
-
 def _frame_sj_from(jac, den, degen):
     with np.errstate(divide="ignore", invalid="ignore"):
         sj = jac / np.sqrt(den)
@@ -324,7 +321,7 @@ def frame_jacobians(points, hexes):
     pts, hx = _inputs(points, hexes)
     out = np.empty((len(hx), N_FRAMES))
     pts_t = np.ascontiguousarray(pts.T)
-    for sl in _blocks(len(hx)):
+    for sl in block_slices(len(hx), _BLOCK):
         out[sl] = _block_frames(pts_t, hx[sl])[0].T
     return out
 
@@ -334,7 +331,7 @@ def frame_scaled_jacobians(points, hexes):
     pts, hx = _inputs(points, hexes)
     out = np.empty((len(hx), N_FRAMES))
     pts_t = np.ascontiguousarray(pts.T)
-    for sl in _blocks(len(hx)):
+    for sl in block_slices(len(hx), _BLOCK):
         jac, den, degen, _ = _block_frames(pts_t, hx[sl])
         out[sl] = _frame_sj_from(jac, den, degen).T
     return out
@@ -359,7 +356,7 @@ def _element_sj(pts, hx):
     lmin = np.empty(len(hx))
     lmax = np.empty(len(hx))
     pts_t = np.ascontiguousarray(pts.T)
-    for sl in _blocks(len(hx)):
+    for sl in block_slices(len(hx), _BLOCK):
         jac, den, degen, l2 = _block_frames(pts_t, hx[sl])
         with np.errstate(divide="ignore", invalid="ignore"):
             sj = jac / np.sqrt(den)
@@ -377,7 +374,7 @@ def _edge_sq_minmax(pts, hx):
     lmin = np.empty(len(hx))
     lmax = np.empty(len(hx))
     pts_t = np.ascontiguousarray(pts.T)
-    for sl in _blocks(len(hx)):
+    for sl in block_slices(len(hx), _BLOCK):
         l2 = _block_edges(pts_t, hx[sl])[1]
         lmin[sl] = l2.min(axis=0)
         lmax[sl] = l2.max(axis=0)
@@ -403,7 +400,7 @@ def jacobian(points, hexes):
     pts, hx = _inputs(points, hexes)
     out = np.empty(len(hx))
     pts_t = np.ascontiguousarray(pts.T)
-    for sl in _blocks(len(hx)):
+    for sl in block_slices(len(hx), _BLOCK):
         jac = _block_frames(pts_t, hx[sl])[0]
         jac[0] *= 1.0 / 64.0
         out[sl] = jac.min(axis=0)
@@ -576,7 +573,7 @@ def edge_lengths(points, hexes):
     pts, hx = _inputs(points, hexes)
     out = np.empty((len(hx), 12))
     pts_t = np.ascontiguousarray(pts.T)
-    for sl in _blocks(len(hx)):
+    for sl in block_slices(len(hx), _BLOCK):
         out[sl] = np.sqrt(_block_edges(pts_t, hx[sl])[1]).T
     return out
 
