@@ -5,11 +5,17 @@ The final count is estimated without the expensive stages: octree -> dual -> sig
 Restriction and component filtering change it by a few per mille. The count follows roughly
 a power law ``N ~ a * h**-p`` in the surface cell size ``h``; a secant search on
 ``log N`` vs ``log h`` (starting with p = 2.2, the median first slope measured on the 14
-shared models; the later slopes ranged 1.6-2.8) stops within ``TOLERANCE`` (5%) of the target,
-usually after 2-3 evaluations, and after ``MAX_EVALUATIONS`` (6) at the latest. The count is a
+shared models; the later slopes ranged 1.6-2.8) stops at an estimate at most ``TOLERANCE_ABOVE``
+(5%) above or ``TOLERANCE_BELOW`` (10%) below the target, usually after 2-3 evaluations, and
+after ``MAX_EVALUATIONS`` (6) at the latest. The window is lopsided because the final stage's
+refinements only add hexes (up to 11% over the searched count on the shared models) and
+its attempts are kept only within 15% over the target: an estimate below the target leaves
+them room, one above does not. With a symmetric 5%, bone (8,619 wanted) oscillated between
+-9% and +10% for all six evaluations (12 s) and kept its first one, and bumpy_torus paid a
+third evaluation (6 s) to go from -8% to -4%. The count is a
 step function of ``h`` and not even monotone (cells change level in jumps; glass2: 12,605 /
 12,779 / 12,828 / 11,708 estimated at h = 0.0615 / 0.0642 / 0.0674 / 0.0710), so the best
-evaluation is returned (the pipeline does not repeat it). Six evaluations rather than four:
+evaluation (the least :func:`miss`) is returned (the pipeline does not repeat it). Six evaluations rather than four:
 with four, glass2 at the authors' count (11,602) stopped at 12,605 (+8.6%), the refinements
 after the first optimisation took it to 13,264 hexes and the next one (min SJ 0.627) was not
 kept, its 13,735 hexes being past the 15% window (0.614 in the end; the authors' 0.62); the
@@ -29,7 +35,8 @@ from .clearing import keep_mask
 from .dual import build_dual
 from .topology import boundary_quads
 
-TOLERANCE = 0.05
+TOLERANCE_ABOVE = 0.05
+TOLERANCE_BELOW = 0.10
 MAX_EVALUATIONS = 6
 
 
@@ -55,6 +62,13 @@ def probe(surface, settings, cell_size, dist, octree_for):
     return DensityProbe(cell_size, int(core.shape[0] + n_quads), octree, dual, points, d)
 
 
+def miss(estimate, target) -> float:
+    """How far ``estimate`` is from ``target``, in units of the tolerance on its side (at most
+    1: accepted)."""
+    r = estimate / target - 1.0
+    return r / TOLERANCE_ABOVE if r >= 0 else -r / TOLERANCE_BELOW
+
+
 def search_cell_size(surface, settings, dist, octree_for, initial_cell_size, step=None):
     """Secant search for ``settings.target_hexes``; returns ``(best probe, history)``."""
     target = float(settings.target_hexes)
@@ -68,9 +82,9 @@ def search_cell_size(surface, settings, dist, octree_for, initial_cell_size, ste
             step(len(history) / MAX_EVALUATIONS, f"density search: cell size {h:.4g}")
         pr = probe(surface, settings, h, dist, octree_for)
         history.append({"cell_size": h, "estimate": pr.estimate})
-        if best is None or abs(np.log(pr.estimate / target)) < abs(np.log(max(best.estimate, 1) / target)):
+        if best is None or miss(pr.estimate, target) < miss(best.estimate, target):
             best = pr
-        if pr.estimate > 0 and abs(pr.estimate / target - 1) <= TOLERANCE:
+        if miss(pr.estimate, target) <= 1.0:
             break
         if prev is not None and prev.estimate > 0 and pr.estimate > 0 and prev.cell_size != h:
             slope = -np.log(pr.estimate / prev.estimate) / np.log(h / prev.cell_size)

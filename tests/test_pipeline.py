@@ -91,7 +91,32 @@ def test_density_search_finds_a_step_below_a_non_monotone_stretch(monkeypatch):
     monkeypatch.setattr(density, "probe", fake_probe)
     best, history = density.search_cell_size(None, Settings(target_hexes=11602), None, None, 0.0440392)
     assert [e["estimate"] for e in history] == [24193, 12605, 12779, 12828, 11708]
-    assert best.estimate == 11708 and abs(best.estimate / 11602 - 1) <= density.TOLERANCE
+    assert best.estimate == 11708 and density.miss(best.estimate, 11602) <= 1
+
+
+def test_density_search_accepts_a_count_a_little_below_the_target_but_not_above(monkeypatch):
+    """The refinements after the first optimisation add hexes, so an estimate 8% below the
+    target ends the search (bone at the authors' count: its first estimate, -8.6%, used to
+    start six evaluations alternating between -9% and +10%) and one 8% above does not; the
+    best of a search that does not converge is the least miss on the lopsided scale (-11% beats
+    +6%)."""
+    import core.density as density
+
+    def search(estimates):
+        made = iter(estimates)
+
+        def fake_probe(surface, settings, cell_size, dist, octree_for):
+            return density.DensityProbe(cell_size, next(made), None, None, None, None)
+
+        monkeypatch.setattr(density, "probe", fake_probe)
+        return density.search_cell_size(None, Settings(target_hexes=10000), None, None, 0.05)
+
+    best, history = search([9200, 10800])
+    assert len(history) == 1 and best.estimate == 9200
+    best, history = search([10800, 9200])
+    assert len(history) == 2 and best.estimate == 9200
+    best, history = search([10600, 8900] * 3)
+    assert len(history) == density.MAX_EVALUATIONS and best.estimate == 8900
 
 
 def test_size_guard_refuses_before_the_expensive_stages(torus):
