@@ -54,7 +54,7 @@ import numpy as np
 
 from .errors import SurfaceError
 from .parallel import map_blocks, thread_count
-from .unique import unique
+from .unique import isin, unique
 
 __all__ = [
     "FEATURE_FACE",
@@ -422,7 +422,7 @@ class TriangleSurfaceDistance:
         directed = e0 * nv + e1
         reverse = e1 * nv + e0
         self.closed = bool(
-            unique(directed).size == directed.size and np.all(np.isin(reverse, directed))
+            unique(directed).size == directed.size and np.all(isin(reverse, directed))
         )
         used = v[unique(t)]
         self.bounds = np.stack([used.min(axis=0), used.max(axis=0)])

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from core.unique import unique, unique_rows
+from core.unique import isin, unique, unique_rows
 
 FLAGS = [dict(return_index=i, return_inverse=v, return_counts=c) for i in (False, True)
          for v in (False, True) for c in (False, True)]
@@ -45,3 +45,21 @@ def test_float_input_goes_to_numpy():
     _same(unique(x, return_counts=True), np.unique(x, return_counts=True))
     rows = np.array([[0.5, 1.0], [0.5, 1.0], [0.0, 2.0]])
     _same(unique_rows(rows, return_inverse=True), np.unique(rows, axis=0, return_inverse=True))
+
+
+@pytest.mark.parametrize("case", ["wide", "small", "2d", "empty_test", "empty_values", "mixed_int", "negative"])
+def test_isin_returns_what_numpy_returns(case):
+    rng = np.random.default_rng(9)
+    a, b = {"wide": (rng.integers(0, 2**40, 3000), rng.integers(0, 2**40, 1000)),
+            "small": (rng.integers(0, 50, 800), rng.integers(0, 50, 20)),
+            "2d": (rng.integers(0, 30, (40, 7)), rng.integers(0, 30, (3, 5))),
+            "empty_test": (rng.integers(0, 9, 10), np.zeros(0, np.int64)),
+            "empty_values": (np.zeros((0, 3), np.int64), rng.integers(0, 9, 10)),
+            "mixed_int": (rng.integers(0, 99, 500).astype(np.int32), rng.integers(0, 99, 60)),
+            "negative": (rng.integers(-2**50, 2**50, 400), rng.integers(-2**50, 2**50, 400))}[case]
+    if case in ("wide", "negative"):
+        b = np.concatenate([b, a[::7]])  # some hits among the wide values
+    got = isin(a, b)
+    want = np.isin(a, b)
+    assert got.dtype == want.dtype and got.shape == want.shape and np.array_equal(got, want)
+    assert case in ("empty_test", "empty_values") or got.any()
