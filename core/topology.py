@@ -58,7 +58,7 @@ def group_rows(rows: np.ndarray):
     rows = np.asarray(rows, dtype=np.int64)
     if rows.shape[0] == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    order = np.lexsort(rows.T[::-1])
+    order = _lexicographic_order(rows)
     srt = rows[order]
     new = np.ones(rows.shape[0], dtype=bool)
     new[1:] = np.any(srt[1:] != srt[:-1], axis=1)
@@ -66,6 +66,17 @@ def group_rows(rows: np.ndarray):
     group = np.empty(rows.shape[0], dtype=np.int64)
     group[order] = gid_sorted
     return group, np.bincount(gid_sorted)
+
+
+def _lexicographic_order(rows):
+    """``np.lexsort(rows.T[::-1])`` (stable); for four columns of values in [0, 2**21) the first
+    three are packed into one key (two stable sorts instead of a four-key lexsort: 0.10 s
+    instead of 0.31 s for the 1.27M face rows of a 211k-hex mesh), the same permutation."""
+    if rows.shape[1] == 4 and rows.min() >= 0 and rows.max() < (1 << 21):
+        head = (rows[:, 0] << 42) | (rows[:, 1] << 21) | rows[:, 2]
+        order = np.argsort(rows[:, 3], kind="stable")
+        return order[np.argsort(head[order], kind="stable")]
+    return np.lexsort(rows.T[::-1])
 
 
 def face_table(hexes: np.ndarray) -> FaceTable:
