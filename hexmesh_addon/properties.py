@@ -105,7 +105,7 @@ def settings_properties(skip_save=False):
             default=0.05, min=1e-6, subtype="DISTANCE", unit="LENGTH", options=opts,
         ),
         "target_hexes": IntProperty(
-            name="Target Hexes", description="Aim for this many hexes (within about 5-15%)",
+            name="Target Hexes", description="Aim for this many hexes (the final count lands within about 15%)",
             default=20000, min=8, soft_max=2_000_000, options=opts,
         ),
         "stage": EnumProperty(name="Stage", items=STAGE_ITEMS, default="final", options=opts),
