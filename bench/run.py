@@ -1,7 +1,8 @@
 """Benchmark: run the pipeline on every shared surface and print a table.
 
 Usage: ``python bench/run.py [--stage dual|final] [--models bunny,bone] [--match-reference]
-[--target-hexes N] [--json out.json]``. Each model runs in its own subprocess so the peak RSS
+[--set target_hexes=N] [--json out.json]``; ``--from-json out.json`` prints the table of an
+earlier run again. Each model runs in its own subprocess so the peak RSS
 column is per model. Reads ../shared/bench (or $HEXMESH_SHARED/bench); never copies it.
 Targets (issue core-1/core-2) live here, not in tests.
 """
@@ -51,6 +52,38 @@ def run_one(model: str, stage: str, extra: list[str]) -> dict:
     return rep
 
 
+HEADER = (
+    f"{'model':14s} {'leaves':>8s} {'hexes':>8s} {'ref_hex':>8s} {'minSJ':>6s} {'refSJ':>6s} {'meanSJ':>6s} "
+    f"{'refMSJ':>6s} {'maxER':>6s} {'p99ER':>6s} {'Hmax%':>6s} {'Hmean%':>6s} {'refH%':>6s} {'t_size':>6s} "
+    f"{'t_oct':>6s} {'t_dual':>6s} {'t_fin':>6s} {'total':>7s} {'RSS MB':>7s} {'vs authors':>10s}"
+)
+
+
+def _ref_number(text, scale=1.0):
+    return scale * float(text) if text else float("nan")
+
+
+def table_row(rep: dict, ref: dict) -> str:
+    """One line of the table for a model's report ``rep`` and its ``reference.csv`` row."""
+    model = rep["model"]
+    if "error" in rep:
+        return f"{model:14s} ERROR {rep['error']}"
+    s = rep.get("seconds", {})
+    fin = sum(v for k, v in s.items() if k not in ("sizing", "octree", "dual"))
+    ratio = AUTHORS_SECONDS.get(model)
+    ratio_txt = f"{ratio / rep['seconds_total']:9.0f}x" if ratio else ""
+    return (
+        f"{model:14s} {rep['n_leaves']:8d} {rep['n_hexes']:8d} {int(ref['ref_hexes']):8d} "
+        f"{rep['min_sj']:6.3f} {float(ref['ref_min_sj']):6.2f} {rep['mean_sj']:6.3f} "
+        f"{_ref_number(ref['ref_mean_sj']):6.3f} "
+        f"{rep['max_edge_ratio']:6.2f} {rep['p99_edge_ratio']:6.2f} "
+        f"{100 * rep.get('hausdorff', {}).get('max_rel', float('nan')):6.2f} "
+        f"{100 * rep.get('hausdorff', {}).get('mean_rel', float('nan')):6.3f} "
+        f"{_ref_number(ref['ref_hausdorff_rel'], 100):6.2f} {s.get('sizing', 0):6.2f} {s.get('octree', 0):6.2f} "
+        f"{s.get('dual', 0):6.2f} {fin:6.2f} {rep['seconds_total']:7.2f} {rep['peak_rss_mb'] or 0:7.0f} {ratio_txt:>10s}"
+    )
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--stage", default="final", choices=("octree", "dual", "final"))
@@ -58,38 +91,23 @@ def main(argv=None):
     ap.add_argument("--match-reference", action="store_true", help="target the authors' hex count per model")
     ap.add_argument("--set", action="append", default=[], help="extra setting, e.g. resolution=48")
     ap.add_argument("--json", help="also write all reports here")
+    ap.add_argument("--from-json", help="print the table of the reports saved by an earlier --json, run nothing")
     args = ap.parse_args(argv)
     ref = reference()
+    print(HEADER)
+    if args.from_json:
+        for rep in json.loads(Path(args.from_json).read_text()):
+            print(table_row(rep, ref[rep["model"]]))
+        return
     models = args.models.split(",") if args.models else sorted(ref)
     rows = []
-    hdr = (
-        f"{'model':14s} {'leaves':>8s} {'hexes':>8s} {'ref_hex':>8s} {'minSJ':>6s} {'refSJ':>6s} {'meanSJ':>6s} "
-        f"{'maxER':>6s} {'p99ER':>6s} {'Hmax%':>6s} {'Hmean%':>6s} {'refH%':>6s} {'t_size':>6s} {'t_oct':>6s} {'t_dual':>6s} {'t_fin':>6s} {'total':>7s} {'RSS MB':>7s} {'vs authors':>10s}"
-    )
-    print(hdr)
     for model in models:
         extra = list(args.set)
         if args.match_reference:
             extra.append(f"target_hexes={ref[model]['ref_hexes']}")
         rep = run_one(model, args.stage, extra)
         rows.append(rep)
-        if "error" in rep:
-            print(f"{model:14s} ERROR {rep['error']}")
-            continue
-        s = rep.get("seconds", {})
-        fin = sum(v for k, v in s.items() if k not in ("sizing", "octree", "dual"))
-        ratio = AUTHORS_SECONDS.get(model)
-        ratio_txt = f"{ratio / rep['seconds_total']:9.0f}x" if ratio else ""
-        print(
-            f"{model:14s} {rep['n_leaves']:8d} {rep['n_hexes']:8d} {int(ref[model]['ref_hexes']):8d} "
-            f"{rep['min_sj']:6.3f} {float(ref[model]['ref_min_sj']):6.2f} {rep['mean_sj']:6.3f} "
-            f"{rep['max_edge_ratio']:6.2f} {rep['p99_edge_ratio']:6.2f} "
-            f"{100 * rep.get('hausdorff', {}).get('max_rel', float('nan')):6.2f} "
-            f"{100 * rep.get('hausdorff', {}).get('mean_rel', float('nan')):6.3f} "
-            f"{100 * float(ref[model]['ref_hausdorff_rel'] or 'nan'):6.2f} {s.get('sizing', 0):6.2f} {s.get('octree', 0):6.2f} "
-            f"{s.get('dual', 0):6.2f} {fin:6.2f} {rep['seconds_total']:7.2f} {rep['peak_rss_mb'] or 0:7.0f} {ratio_txt:>10s}",
-            flush=True,
-        )
+        print(table_row(rep, ref[model]), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))
 
