@@ -85,7 +85,7 @@ def isin(values, test):
     search (numpy 2.3+ hashes when the value range is too wide for its table method: 0.37 s
     vs 0.10 s for 336k packed edge keys); the same boolean array, ``values``' shape."""
     a, b = np.asarray(values), np.asarray(test)
-    if a.dtype.kind not in "iub" or b.dtype.kind not in "iub":
+    if a.dtype.kind not in "iub" or b.dtype.kind != a.dtype.kind:  # signed vs unsigned would meet as floats
         return np.isin(a, b)
     if b.size == 0:
         return np.zeros(a.shape, dtype=bool)

@@ -47,7 +47,8 @@ def test_float_input_goes_to_numpy():
     _same(unique_rows(rows, return_inverse=True), np.unique(rows, axis=0, return_inverse=True))
 
 
-@pytest.mark.parametrize("case", ["wide", "small", "2d", "empty_test", "empty_values", "mixed_int", "negative"])
+@pytest.mark.parametrize("case", ["wide", "small", "2d", "empty_test", "empty_values", "mixed_int", "negative",
+                                  "unsigned_vs_signed"])
 def test_isin_returns_what_numpy_returns(case):
     rng = np.random.default_rng(9)
     a, b = {"wide": (rng.integers(0, 2**40, 3000), rng.integers(0, 2**40, 1000)),
@@ -56,7 +57,8 @@ def test_isin_returns_what_numpy_returns(case):
             "empty_test": (rng.integers(0, 9, 10), np.zeros(0, np.int64)),
             "empty_values": (np.zeros((0, 3), np.int64), rng.integers(0, 9, 10)),
             "mixed_int": (rng.integers(0, 99, 500).astype(np.int32), rng.integers(0, 99, 60)),
-            "negative": (rng.integers(-2**50, 2**50, 400), rng.integers(-2**50, 2**50, 400))}[case]
+            "negative": (rng.integers(-2**50, 2**50, 400), rng.integers(-2**50, 2**50, 400)),
+            "unsigned_vs_signed": (np.array([2**63 + 1, 2**63, 5], np.uint64), np.array([2**62, 5], np.int64))}[case]
     if case in ("wide", "negative"):
         b = np.concatenate([b, a[::7]])  # some hits among the wide values
     got = isin(a, b)
