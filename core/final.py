@@ -75,7 +75,7 @@ from .recut import recut_additions
 from .restriction import restrict
 from .smoothing import relax_outer_layers
 from .solids import solid_of_shell
-from .spot_refinement import coarse_leaves_of_spots, match_points
+from .spot_refinement import coarse_leaves_of_spots, fill_concave_notches, match_points
 from .thickness import cast_rays
 from .topology import hex_components
 from .unique import unique
@@ -260,6 +260,7 @@ def _improve_from(best, spent, top_level):
                 and _refinement_affordable(left, len(best.hexes), settings)):
             leaves = coarse_leaves_of_spots(best.context.octree, best.sj, best.hexes,
                                             _node_grid(best.context.points_q, best.core_node_dual, best.partner))
+            leaves = fill_concave_notches(best.context.octree, leaves)
             if leaves.size:
                 last = count("refine") + 1 == MAX_REFINEMENTS
                 step = ("refine", {"n_split_leaves": int(leaves.size)},

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cellkeys import point_keys
-from .octree import LEAF, Octree
+from .octree import INTERNAL, LEAF, Octree
 from .recut import SPOT_BAND, low_spots
 from .unique import unique, unique_rows
 
@@ -63,6 +63,56 @@ def coarse_leaves_of_spots(octree: Octree, sj, hexes, node_grid, band=SPOT_BAND)
     return split[octree.leaf_level[split] < octree.frame.max_level]
 
 
+#: passes of :func:`fill_concave_notches` (each adds the leaves in the notches the last one left)
+FILL_PASSES = 8
+#: a leaf with at least this many finer face neighbours (after the split) lies in a notch
+NOTCH_FINE_FACES = 2
+#: the passes stop before the one that would make the set larger than this many times the
+#: leaves asked for (along a staircase every filled notch opens the next one)
+FILL_MAX_GROWTH = 3.0
+_FACE_STEPS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.int64)
+
+
+def fill_concave_notches(octree: Octree, leaves, passes=FILL_PASSES, min_fine=NOTCH_FINE_FACES,
+                         max_growth=FILL_MAX_GROWTH) -> np.ndarray:
+    """``leaves`` (leaf indices to split) plus the leaves that would sit in a notch of the
+    finer region they make: a leaf next to one of them, at its level, with at least
+    ``min_fine`` of its six same-level face neighbours finer than it once ``leaves`` are split
+    (an inner edge or corner of the fine region, or a one-leaf gap in it), repeated
+    ``passes`` times. Sorted unique indices; leaves at the deepest level are left out.
+
+    Why: a 2:1 level change around a concave edge or corner of the finer side puts concave
+    templates there, whose best geometry is lower than a straight or convex change's. Measured
+    on synthetic octrees (a level-3 grid with a refined region four cells wide inside, the
+    dual mesh's boundary fixed, 20 work s): box 0.701, L-shape 0.650, box with a corner
+    notch 0.629. On holes3 at the authors' count the spot refinement (234 leaves) made such
+    notches and stalled at 0.5676, below the mesh it refined (0.6112); with 3 passes (377
+    leaves) 0.6101, with 8 (512 leaves) 0.6659.
+    """
+    split = unique(np.asarray(leaves, dtype=np.int64))
+    cap = max_growth * split.size
+    for _ in range(int(passes)):
+        if split.size == 0:
+            break
+        in_split = np.zeros(octree.n_leaves, dtype=bool)
+        in_split[split] = True
+        level = octree.leaf_level[split]
+        state, nb = octree.classify(np.repeat(level[:, None], 6, axis=1),
+                                    octree.leaf_ijk[split][:, None, :] + _FACE_STEPS[None])
+        cand = unique(nb[(state == LEAF) & (nb >= 0)])
+        cand = cand[~in_split[cand] & (octree.leaf_level[cand] < octree.frame.max_level)]
+        if cand.size == 0:
+            break
+        state, nb = octree.classify(np.repeat(octree.leaf_level[cand][:, None], 6, axis=1),
+                                    octree.leaf_ijk[cand][:, None, :] + _FACE_STEPS[None])
+        finer = (state == INTERNAL) | ((state == LEAF) & in_split[np.maximum(nb, 0)] & (nb >= 0))
+        add = cand[finer.sum(axis=1) >= min_fine]
+        if add.size == 0 or split.size + add.size > cap:
+            break
+        split = unique(np.concatenate([split, add]))
+    return split[octree.leaf_level[split] < octree.frame.max_level] if split.size else split
+
+
 def match_points(old_q, new_q) -> np.ndarray:
     """(n_new,) index of each new integer point (n_new, 3) among ``old_q`` (n_old, 3), -1 when
     it is not there. Exact integer comparison (dual coordinates in 1/125 grid units)."""
@@ -92,4 +142,4 @@ def _match_rows(old_q, new_q):
     return where_old[inverse[len(old_q):]]
 
 
-__all__ = ["leaves_containing", "coarse_leaves_of_spots", "match_points"]
+__all__ = ["leaves_containing", "coarse_leaves_of_spots", "fill_concave_notches", "match_points"]

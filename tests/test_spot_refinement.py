@@ -7,7 +7,7 @@ from conftest import SURFACES
 from core.exchange import read_surface
 from core.frame import OctreeFrame
 from core.octree import build_octree_from_seeds
-from core.spot_refinement import coarse_leaves_of_spots, leaves_containing, match_points
+from core.spot_refinement import coarse_leaves_of_spots, fill_concave_notches, leaves_containing, match_points
 from core.pipeline import generate
 from core.settings import Settings
 from test_recut import assert_best_attempt_kept, grid_hexes
@@ -168,3 +168,45 @@ def test_a_refinement_that_is_not_better_is_explored_as_a_branch(monkeypatch):
         assert [(a["kind"], a.get("branch")) for a in attempts][:2] == [("refine", None), ("refine", "refine")]
         assert attempts[0]["kept"] is kept and np.isclose(attempts[0]["min_sj"], first.sj.min() - 0.01)
         assert (best is bigger) is kept and (best is start) is not kept
+
+
+def _grid_tree(split_cells):
+    """max_level 5: level-3 leaves (side 4 G) everywhere; ``split_cells`` (level-3 ijk) split
+    into level 4."""
+    frame = OctreeFrame(origin=np.zeros(3), unit=1.0, max_level=5)
+    background = [(i, j, k) for i in range(4) for j in range(4) for k in range(4)]
+    cells = np.array(background + list(split_cells)).reshape(-1, 3)
+    levels = [2] * len(background) + [3] * len(split_cells)
+    return build_octree_from_seeds(frame, levels, cells)
+
+
+def _leaves_at(tree, level, cells):
+    found = [np.flatnonzero((tree.leaf_level == level) & np.all(tree.leaf_ijk == c, axis=1)) for c in cells]
+    assert all(f.size == 1 for f in found)
+    return np.concatenate(found)
+
+
+def test_fill_concave_notches_fills_the_inner_corner_of_an_l_and_leaves_a_box_alone():
+    tree = _grid_tree([])
+    box = [(i, j, 3) for i in range(2, 6) for j in range(2, 6)]
+    ell = [c for c in box if not (c[0] >= 4 and c[1] >= 4)]  # the box without its (+x, +y) quarter
+    box_leaves = _leaves_at(tree, 3, box)
+    assert fill_concave_notches(tree, box_leaves).tolist() == np.sort(box_leaves).tolist()
+    filled = fill_concave_notches(tree, _leaves_at(tree, 3, ell))
+    # the notch's corner leaf (4, 4, 3) has split neighbours at -x and -y: filled, and then the
+    # rest of the quarter, one pass after the other
+    assert np.sort(filled).tolist() == np.sort(box_leaves).tolist()
+    one_pass = fill_concave_notches(tree, _leaves_at(tree, 3, ell), passes=1)
+    assert _leaves_at(tree, 3, [(4, 4, 3)])[0] in one_pass and one_pass.size == len(ell) + 1
+    assert fill_concave_notches(tree, _leaves_at(tree, 3, ell), passes=0).size == len(ell)
+
+
+def test_fill_concave_notches_counts_finer_leaves_already_there():
+    """A leaf between an existing finer region and a leaf being split lies in an inner edge."""
+    tree = _grid_tree([(2, 2, 2)])  # its sibling block [2, 4)^3 is split into level 4 (pairing)
+    leaves = _leaves_at(tree, 3, [(4, 4, 2)])
+    filled = fill_concave_notches(tree, leaves, passes=1)
+    # (4, 3, 2): finer at -x (the existing block) and at +y (the leaf split); (3, 4, 2) alike
+    expected = np.r_[leaves, _leaves_at(tree, 3, [(4, 3, 2), (3, 4, 2)])]
+    assert np.sort(filled).tolist() == np.sort(expected).tolist()
+    assert fill_concave_notches(tree, np.zeros(0, np.int64)).size == 0
