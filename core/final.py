@@ -20,9 +20,9 @@
 
    * **fit refinement** (:mod:`.fit_refinement`, first, at most ``MAX_FIT_REFINEMENTS``):
      the leaves holding the boundary and surface samples farther than ``FIT_MARGIN`` of the
-     bound are split and the mesh rebuilt as for the spot refinement below; the attempts
-     below then run on the refined mesh, and that branch is kept when it lowers the deviation
-     at a cost of at most ``FIT_SJ_ALLOWANCE`` min SJ. The deviation is measured on the
+     bound are split (with the notches they leave, as below) and the mesh rebuilt as for the
+     spot refinement below; the attempts below then run on the refined mesh, and that branch
+     is kept when it lowers the deviation at a cost of at most ``FIT_SJ_ALLOWANCE`` min SJ. The deviation is measured on the
      finished mesh, not predicted: refining before the optimisation where the buffer layer is
      too far (tried on eight) took the deviation there from 0.52% to 0.40% of the diagonal,
      but the optimisation moved it back to 0.516%. Measured: eight at default density 0.60%
@@ -34,7 +34,8 @@
    * **octree refinement at the low spots** (:mod:`.spot_refinement`, at most
      ``MAX_REFINEMENTS``): where the hexes within 0.005 of the minimum form spots across a
      2:1 level change (transition templates, which no node movement lifts past their floor),
-     the spots' coarse leaves are split, the octree balanced again, and the dual mesh,
+     the spots' coarse leaves are split together with the leaves in the notches they leave
+     (:func:`.spot_refinement.fill_concave_notches`), the octree balanced again, and the dual mesh,
      clearing and steps 3-7 rebuilt (signed distances computed only at the new dual points).
      So that this has budget left, the optimiser of the first attempt (and of a refinement
      that may be followed by another) hands its budget over after the first polish cycle that
@@ -252,6 +253,7 @@ def _improve_from(best, spent, top_level):
         if needs_fit and _refinement_affordable(left, len(best.hexes), settings):
             worst, samples, dists = _deviation(best)
             leaves = far_leaves(best.context.octree, samples, dists, FIT_MARGIN * bound)
+            leaves = fill_concave_notches(best.context.octree, leaves)
             if leaves.size:
                 hand_over = count("refine") < MAX_REFINEMENTS
                 step = ("fit", {"n_split_leaves": int(leaves.size), "deviation_before": worst},

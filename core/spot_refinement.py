@@ -15,6 +15,11 @@ spots (also the fine ones, which makes a new 8/9 change there) gave 0.6067 only.
 stage (warm, the budget handed over after the first polish cycle): 0.5999 -> 0.6128 -> 0.6362
 in two refinements; bunny at the authors' count 0.5676 -> 0.5922 -> 0.6119.
 
+The split set is then widened by :func:`fill_concave_notches`: a level change around an inner
+edge or corner of the finer region puts concave templates there, whose floor is lower than a
+straight change's (holes3 at the authors' count: its refinement stalled at 0.5676 with the
+spots' 234 leaves, reached 0.6659 with the 512 of the filled set).
+
 Conventions: grid units as in :mod:`.frame` (dual coordinates are multiples of 1/125 grid
 unit); the spots are the connected groups (through shared nodes) of hexes within ``band`` of
 the minimum scaled Jacobian.
