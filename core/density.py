@@ -8,7 +8,7 @@ a power law ``N ~ a * h**-p`` in the surface cell size ``h``; a secant search on
 shared models; the later slopes ranged 1.6-2.8) stops at an estimate at most ``TOLERANCE_ABOVE``
 (5%) above or ``TOLERANCE_BELOW`` (10%) below the target, usually after 2-3 evaluations, and
 after ``MAX_EVALUATIONS`` (6) at the latest. The window is lopsided because the final stage's
-refinements only add hexes (up to 11% over the searched count on the shared models) and
+refinements only add hexes (up to 18% over the searched count on the shared models) and
 its attempts are kept only within 15% over the target: an estimate below the target leaves
 them room, one above does not. With a symmetric 5%, bone (8,619 wanted) oscillated between
 -9% and +10% for all six evaluations (12 s) and kept its first one, and bumpy_torus paid a
