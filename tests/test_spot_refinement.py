@@ -170,6 +170,44 @@ def test_a_refinement_that_is_not_better_is_explored_as_a_branch(monkeypatch):
         assert (best is bigger) is kept and (best is start) is not kept
 
 
+def test_the_refinement_splits_the_spots_leaves_with_their_notches_filled(monkeypatch):
+    """``_improve`` hands the spot leaves widened by :func:`fill_concave_notches` to the
+    refinement (the leaves here: the 2x2x2 block of the worst hex's leaves and the block
+    diagonal to it in a plane, which leave two inner edges between them)."""
+    from dataclasses import replace
+
+    from core.octree import LEAF
+    from test_recut import _first_attempt
+
+    final, context, _, first = _first_attempt()
+    worst = first.hexes[np.argmin(first.sj)]
+    block = np.unique(leaves_containing(context.octree, final._node_grid(context.points_q, first.core_node_dual,
+                                                                         first.partner)[worst]))
+    level = context.octree.leaf_level[block[0]]
+    corner = context.octree.leaf_ijk[block].min(axis=0)
+    offsets = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)])
+    state, diagonal = context.octree.classify(np.full(8, level), corner + np.array([2, 2, 0]) + offsets)
+    assert block.size == 8 and np.all(state == LEAF)
+    leaves = np.unique(np.concatenate([block, diagonal]))
+    expected = fill_concave_notches(context.octree, leaves)
+    assert expected.size == 32  # the two 2x2x2 blocks in the notches between them
+    monkeypatch.setattr(final, "coarse_leaves_of_spots", lambda *args, **kwargs: leaves)
+    monkeypatch.setattr(final, "recut_additions", lambda *args: np.zeros(0, dtype=np.int64))
+    monkeypatch.setattr(final, "MAX_REFINEMENTS", 1)
+    settings = context.settings.with_(quality_target=0.95, max_deviation=0.0)
+    start = replace(first, context=replace(context, settings=settings))
+    split = []
+
+    def refined(best, leaves, left, **kwargs):
+        split.append(np.asarray(leaves))
+        return replace(best, sj=best.sj - 0.01)
+
+    monkeypatch.setattr(final, "_refined_attempt", refined)
+    final._improve(start, 0.0)
+    assert split and split[0].tolist() == expected.tolist()
+    assert set(leaves.tolist()) <= set(expected.tolist())
+
+
 def _grid_tree(split_cells):
     """max_level 5: level-3 leaves (side 4 G) everywhere; ``split_cells`` (level-3 ijk) split
     into level 4."""
