@@ -83,8 +83,10 @@ def fill_concave_notches(octree: Octree, leaves, passes=FILL_PASSES, min_fine=NO
     """``leaves`` (leaf indices to split) plus the leaves that would sit in a notch of the
     finer region they make: a leaf next to one of them, at its level, with at least
     ``min_fine`` of its six same-level face neighbours finer than it once ``leaves`` are split
-    (an inner edge or corner of the fine region, or a one-leaf gap in it), repeated
-    ``passes`` times. Sorted unique indices; leaves at the deepest level are left out.
+    (an inner edge or corner of the fine region, or a one-leaf gap in it), repeated up to
+    ``passes`` times and stopped before a pass that would make the set larger than
+    ``max_growth`` times ``leaves``. Sorted unique indices; leaves at the deepest level are
+    left out.
 
     Why: a 2:1 level change around a concave edge or corner of the finer side puts concave
     templates there, whose best geometry is lower than a straight or convex change's. Measured
@@ -92,7 +94,9 @@ def fill_concave_notches(octree: Octree, leaves, passes=FILL_PASSES, min_fine=NO
     dual mesh's boundary fixed, 20 work s): box 0.701, L-shape 0.650, box with a corner
     notch 0.629. On holes3 at the authors' count the spot refinement (234 leaves) made such
     notches and stalled at 0.5676, below the mesh it refined (0.6112); with 3 passes (377
-    leaves) 0.6101, with 8 (512 leaves) 0.6659.
+    leaves) 0.6101, with 8 (512 leaves) 0.6659. Without the growth cap 8 passes took the
+    bunny's first refinement from 20 to 586 leaves (final 0.578 instead of 0.5905) and glass2
+    at the authors' count to 0.616; with it 0.5865 and 0.6226.
     """
     split = unique(np.asarray(leaves, dtype=np.int64))
     cap = max_growth * split.size
