@@ -86,7 +86,7 @@ KIND_BUFFER = 7
 #: re-cuts of the worst near-surface spot (:mod:`.recut`) after the first optimisation
 MAX_RECUTS = 4
 #: octree refinements at the low spots (:mod:`.spot_refinement`) after the first optimisation
-MAX_REFINEMENTS = 2
+MAX_REFINEMENTS = 3
 #: a re-cut or refinement runs only while this share of the optimiser's time budget is left
 RECUT_MIN_SHARE = 0.1
 #: a refinement runs (and the optimiser hands its budget over for one) only while at least
