@@ -22,12 +22,13 @@
      the leaves holding the boundary and surface samples farther than ``FIT_MARGIN`` of the
      bound are split (with the notches they leave, as below) and the mesh rebuilt as for the
      spot refinement below; the attempts below then run on the refined mesh, and that branch
-     is kept when it lowers the deviation at a cost of at most ``FIT_SJ_ALLOWANCE`` min SJ. The deviation is measured on the
-     finished mesh, not predicted: refining before the optimisation where the buffer layer is
-     too far (tried on eight) took the deviation there from 0.52% to 0.40% of the diagonal,
-     but the optimisation moved it back to 0.516%. Measured: eight at default density 0.60%
-     -> 0.41% (min SJ 0.672 -> 0.636, 3,736 -> 8,558 hexes), the bunny at the authors' count
-     0.71% -> 0.39% (0.612 -> 0.609, 22,954 -> 23,515 hexes);
+     is kept when it lowers the deviation at a cost of at most ``FIT_SJ_ALLOWANCE`` min SJ.
+     The deviation is measured on the finished mesh, not predicted: refining before the
+     optimisation where the buffer layer is too far (tried on eight) took the deviation there
+     from 0.52% to 0.40% of the diagonal, but the optimisation moved it back to 0.516%.
+     Measured: eight at default density 0.60% -> 0.41% (min SJ 0.672 -> 0.636, 3,736 -> 8,558
+     hexes), the bunny at the authors' count 0.71% -> 0.39% (0.612 -> 0.609, 22,954 -> 23,515
+     hexes);
    * the quality attempts below, the better mesh (min SJ, and within the deviation bound when
      the previous one was) kept:
 
@@ -35,9 +36,9 @@
      ``MAX_REFINEMENTS``): where the hexes within 0.005 of the minimum form spots across a
      2:1 level change (transition templates, which no node movement lifts past their floor),
      the spots' coarse leaves are split together with the leaves in the notches they leave
-     (:func:`.spot_refinement.fill_concave_notches`), the octree balanced again, and the dual mesh,
-     clearing and steps 3-7 rebuilt (signed distances computed only at the new dual points).
-     So that this has budget left, the optimiser of the first attempt (and of a refinement
+     (:func:`.spot_refinement.fill_concave_notches`), the octree balanced again, and the dual
+     mesh, clearing and steps 3-7 rebuilt (signed distances computed only at the new dual
+     points). So that this has budget left, the optimiser of the first attempt (and of a refinement
      that may be followed by another) hands its budget over after the first polish cycle that
      leaves such spots (stop reason ``"handed over"``) instead of cycling on. Measured at
      default density: glass2 0.6025 -> 0.6362 (two refinements, 37 and 6 leaves), bunny at
