@@ -12,11 +12,11 @@ refinements only add hexes (up to 18% over the searched count on the shared mode
 its attempts are kept only within 15% over the target: an estimate below the target leaves
 them room, one above does not. With a symmetric 5%, bone (8,619 wanted) oscillated between
 -9% and +10% for all six evaluations (12 s) and kept its first one, and bumpy_torus paid a
-third evaluation (6 s) to go from -8% to -4%. The count is a
-step function of ``h`` and not even monotone (cells change level in jumps; glass2: 12,605 /
-12,779 / 12,828 / 11,708 estimated at h = 0.0615 / 0.0642 / 0.0674 / 0.0710), so the best
-evaluation (the least :func:`miss`) is returned (the pipeline does not repeat it). Six evaluations rather than four:
-with four, glass2 at the authors' count (11,602) stopped at 12,605 (+8.6%), the refinements
+third evaluation (6 s) to go from -8% to -4%. The count is a step function of ``h`` and not
+even monotone (cells change level in jumps; glass2: 12,605 / 12,779 / 12,828 / 11,708
+estimated at h = 0.0615 / 0.0642 / 0.0674 / 0.0710), so the best evaluation (the least
+:func:`miss`) is returned (the pipeline does not repeat it). Six evaluations rather than
+four: with four, glass2 at the authors' count (11,602) stopped at 12,605 (+8.6%), the refinements
 after the first optimisation took it to 13,264 hexes and the next one (min SJ 0.627) was not
 kept, its 13,735 hexes being past the 15% window (0.614 in the end; the authors' 0.62); the
 fifth evaluation lands at 11,708 and the final mesh at 0.630 with 12,960 hexes. Only searches
