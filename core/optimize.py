@@ -130,7 +130,7 @@ from . import workclock as _wc
 from .coloring import conflict_graph, independent_sets
 from .errors import CancelledError
 from .maxmin import polish_min_sj
-from .parallel import imap_blocks
+from .parallel import block_slices, imap_blocks
 from .topology import csr_pairs as _csr, gather_rows as _gather
 from .unique import unique
 from .untangle import dot_1d as _dot  # without BLAS (see the kernels' note)
@@ -324,14 +324,21 @@ def _local_hexes(m):
     return np.arange(8 * m, dtype=np.int64).reshape(m, 8)
 
 
-def _element_sj(C):
-    """Exact element SJ ``(m,)`` of hexes given by coordinates ``C (m, 8, 3)`` (core.quality)."""
-    return _q.scaled_jacobian(C.reshape(-1, 3), _local_hexes(len(C)))
+def _element_sj(C, hexes=None):
+    """Exact element SJ ``(m,)`` (core.quality) of hexes given by coordinates ``C (m, 8, 3)``,
+    or by points ``C (k, 3)`` and node lists ``hexes (m, 8)`` (the same values, without the
+    ``(m, 8, 3)`` gather)."""
+    if hexes is None:
+        return _q.scaled_jacobian(C.reshape(-1, 3), _local_hexes(len(C)))
+    return _q.scaled_jacobian(C, hexes)
 
 
-def _edge_stats(C):
-    """Edge ratio ``(m,)`` (inf if degenerate) and mean edge length ``(m,)`` of hexes C (m,8,3)."""
-    length = _q.edge_lengths(C.reshape(-1, 3), _local_hexes(len(C)))
+def _edge_stats(C, hexes=None):
+    """Edge ratio ``(m,)`` (inf if degenerate) and mean edge length ``(m,)`` of hexes given as
+    for :func:`_element_sj`."""
+    if hexes is None:
+        C, hexes = C.reshape(-1, 3), _local_hexes(len(C))
+    length = _q.edge_lengths(C, hexes)
     lo, hi = length.min(axis=1), length.max(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         er = hi / lo
@@ -453,15 +460,14 @@ def _slot_frame_gradient_terms(C, slot):
     return gsj.transpose(2, 1, 0), gj.transpose(2, 1, 0)
 
 
-def _energy_terms(C, href, t_obj, eps_j, log_spread, edge_weight, want_grad):
+def _energy_terms(P, href, t_obj, eps_j, log_spread, edge_weight, want_grad):
     """Per-hex global energy ``(m,)`` and its node gradient ``(m, 8, 3)`` (or None).
 
-    ``C`` (m, 8, 3) coordinates, ``href`` (m,) fixed reference edge length of each hex (input
-    units; normalises the Jacobian term). Terms (all dimensionless): SJ deficit^4 over the 9
-    frames, untangling term ``max(0, eps_j - J/(href^3 scale))^2`` and the edge-length term
-    (see the module docstring).
+    ``P`` (3, 8, m) component-major hex coordinates (see :func:`_cm`), ``href`` (m,) fixed
+    reference edge length of each hex (input units; normalises the Jacobian term). Terms (all
+    dimensionless): SJ deficit^4 over the 9 frames, untangling term ``max(0, eps_j -
+    J/(href^3 scale))^2`` and the edge-length term (see the module docstring).
     """
-    P = _cm(C)
     a, b, c = _frame_vectors_cm(P)
     ev, le2 = _edges_cm(P)
     jac, sj, bad, dj, (inv, la, lb, lc) = _sj_and_grad_cm(a, b, c, le2.max(axis=0), want_grad)
@@ -1014,6 +1020,7 @@ class _GlobalSweep:
         nodes, inverse = unique(opt.hexes[self.E].ravel(), return_inverse=True)
         self.nodes = nodes
         self.Hl = inverse.reshape(-1, 8)
+        self.HlT = np.ascontiguousarray(self.Hl.T)  # (8, hexes)
         self.act = np.searchsorted(nodes, act)  # local ids of the active nodes
         self.n_act = len(act)
         self.on_s = opt.surface[act]
@@ -1021,8 +1028,14 @@ class _GlobalSweep:
         self.surf_local[self.act[self.on_s]] = True
         # local node -> local hex CSR (for re-evaluating hexes around reverted nodes)
         self.nh_ptr, self.nh_hex = _csr(self.Hl.ravel(), np.repeat(np.arange(len(self.E)), 8), len(nodes))
+        # per energy block: its local nodes and the block's node slots numbered over them (the
+        # gradient is summed per block in the worker thread, then added to the region's)
+        self.block_nodes = []
+        for sl in block_slices(len(self.E), _BLOCK):
+            bn, binv = unique(self.Hl[sl].ravel(), return_inverse=True)
+            self.block_nodes.append((bn, binv))
         X = opt.P[nodes]
-        _, self.href = _edge_stats(X[self.Hl]) if len(self.E) else (None, np.zeros(0))
+        _, self.href = _edge_stats(X, self.Hl) if len(self.E) else (None, np.zeros(0))
         # per active node: mean reference length of its hexes (the preconditioner's scale)
         flat = self.Hl.ravel()
         hw = np.repeat(self.href, 8)
@@ -1039,23 +1052,27 @@ class _GlobalSweep:
         o = self.opt.o
         e = np.empty(len(self.E))
         n_nodes = len(self.nodes)
+        XT = np.ascontiguousarray(X.T)  # (3, k): a block's gather is then component-major
 
         def block(sl):  # in a worker thread: no clock charges here (see core.parallel)
             t0 = time.perf_counter()
-            eb, gb = _energy_terms(X[self.Hl[sl]], self.href[sl], self.opt.t_obj, o.untangle_jn,
+            eb, gb = _energy_terms(XT[:, self.HlT[:, sl]], self.href[sl], self.opt.t_obj, o.untangle_jn,
                                    self.opt.log_spread, o.edge_weight, want_grad)
             e[sl] = eb
-            return gb, time.perf_counter() - t0
+            local = None
+            if want_grad:  # the block's gradient summed over its own nodes (in slot order)
+                bn, binv = self.block_nodes[sl.start // _BLOCK]
+                local = np.stack([np.bincount(binv, weights=gb[:, :, k].ravel(), minlength=len(bn))
+                                  for k in range(3)], axis=1)
+            return local, time.perf_counter() - t0
 
         g = np.zeros((n_nodes, 3)) if want_grad else None
-        # blocks in order, a few computed ahead (each node-sized accumulation stays here: one
-        # per block kept for all blocks took 7 GB on a 1M-hex mesh)
-        for sl, (gb, seconds) in imap_blocks(block, len(self.E), _BLOCK):
+        # blocks in order, a few computed ahead; each block's sums are added here in block
+        # order (the same additions as one node-sized bincount per block, bit for bit)
+        for sl, (local, seconds) in imap_blocks(block, len(self.E), _BLOCK):
             _wc.charged("energy", sl.stop - sl.start, seconds)  # in block order, as one thread did
             if want_grad:
-                idx = self.Hl[sl].ravel()
-                for k in range(3):
-                    g[:, k] += np.bincount(idx, weights=gb[:, :, k].ravel(), minlength=n_nodes)
+                g[self.block_nodes[sl.start // _BLOCK][0]] += local
         if not want_grad:
             return float(e.sum()), None
         ga = g[self.act]
@@ -1107,8 +1124,8 @@ class _GlobalSweep:
         moving = np.flatnonzero(np.any(D != 0, axis=1))
         Xt = X.copy()
         Xt[moving] = place(moving)
-        sj = _element_sj(Xt[self.Hl])
-        er, _ = _edge_stats(Xt[self.Hl])
+        sj = _element_sj(Xt, self.Hl)
+        er, _ = _edge_stats(Xt, self.Hl)
         touched = 0
         for _ in range(_REVERT_ROUNDS):
             bad = ~((sj >= keep) & (er <= cap))
@@ -1122,8 +1139,8 @@ class _GlobalSweep:
             Xt[rev] = place(rev)
             touched += len(rev)
             hx = unique(_gather(self.nh_ptr, self.nh_hex, rev)[1])
-            sj[hx] = _element_sj(Xt[self.Hl[hx]])
-            er[hx] = _edge_stats(Xt[self.Hl[hx]])[0]
+            sj[hx] = _element_sj(Xt, self.Hl[hx])
+            er[hx] = _edge_stats(Xt, self.Hl[hx])[0]
         return X.copy(), sj_old.copy(), er_old.copy(), touched
 
     def run(self, iterations):
@@ -1133,7 +1150,7 @@ class _GlobalSweep:
             return 0.0
         X = opt.P[self.nodes].copy()
         sj_old = opt.sj[self.E].copy()
-        er_old, _ = _edge_stats(X[self.Hl])
+        er_old, _ = _edge_stats(X, self.Hl)
         E0, g = self.energy(X)
         E = E0
         for _ in range(iterations):

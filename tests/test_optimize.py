@@ -279,6 +279,29 @@ def test_runs_are_deterministic():
     assert ra["history"] == rb["history"] and ra["counts"] == rb["counts"]
 
 
+def test_a_sweep_regions_energy_and_gradient_are_its_hexes_terms_summed_per_node():
+    """The global sweep sums its blocks' gradients over each block's own nodes, then into the
+    region: on a grid whose nodes are shared across blocks that must equal scattering every
+    hex's node gradient (np.add.at) and summing its energy."""
+    from core import optimize as opt_mod
+
+    points, hexes, _ = perturbed_grid(n=17, amplitude=0.3, seed=4)  # 4,913 hexes: two blocks
+    opt = opt_mod._Optimizer(points, hexes, np.zeros(len(points), bool), None, np.zeros(len(points), bool),
+                             OptimizeOptions(), None, opt_mod._wc.WorkClock())
+    region = opt_mod._GlobalSweep(opt, untangling=False)
+    assert len(region.E) > opt_mod._BLOCK and len(region.block_nodes) == 2
+    X = points[region.nodes] * 1.02
+    e, g = region.energy(X)
+    o = opt.o
+    eh, gh = opt_mod._energy_terms(opt_mod._cm(X[region.Hl]), region.href, opt.t_obj, o.untangle_jn,
+                                   opt.log_spread, o.edge_weight, True)
+    full = np.zeros((len(region.nodes), 3))
+    np.add.at(full, region.Hl.ravel(), gh.reshape(-1, 3))
+    assert np.isclose(e, eh.sum(), rtol=1e-12)
+    assert np.abs(g).max() > 0
+    assert np.allclose(g, full[region.act], rtol=1e-10, atol=1e-12 * np.abs(full).max())
+
+
 def test_grouped_vertex_trials_give_the_one_at_a_time_result(monkeypatch):
     """The trials of a colour class are projected and evaluated in groups: the mesh, the
     history and the move counts equal those of one trial per kernel call (only the work
