@@ -110,6 +110,15 @@ FIT_SJ_ALLOWANCE = 0.05
 TARGET_HEXES_SLACK = 0.15
 
 
+class _OverCount(Exception):
+    """An attempt's rebuilt mesh has more hexes than it may keep (``n_hexes``): it is dropped
+    before its optimisation, which could not make it count."""
+
+    def __init__(self, n_hexes):
+        super().__init__(n_hexes)
+        self.n_hexes = int(n_hexes)
+
+
 def _compact(points, hexes):
     used = np.zeros(points.shape[0], dtype=bool)
     used[hexes.ravel()] = True
@@ -206,7 +215,9 @@ def _improve(best, spent):
     buffer hexes (:mod:`.recut`); when the best mesh's optimiser handed its budget over for a
     refinement, that optimisation resumed (warm, same core). An attempt runs warm with the
     budget left; the better mesh (min SJ, not beyond the deviation bound when it was within,
-    and with ``target_hexes`` at most ``TARGET_HEXES_SLACK`` above the target count) is kept,
+    and with ``target_hexes`` at most ``TARGET_HEXES_SLACK`` above the target count or the
+    best mesh's count; an attempt past that count once rebuilt is dropped before its
+    optimisation, entry ``skipped``, ``min_sj`` None) is kept,
     and a kind of attempt that does not raise the minimum is not tried again (at most
     ``MAX_REFINEMENTS`` / ``MAX_RECUTS``). A refinement that is not better is explored
     once, as a branch like the fit refinement's: its own spots are refined / re-cut with the
@@ -251,6 +262,8 @@ def _improve_from(best, spent, top_level):
         if left < RECUT_MIN_SHARE * settings.time_budget:
             break
         step = None
+        # an attempt with more hexes than ``within_count`` allows is dropped unoptimised
+        limit = None if hex_limit is None else max(hex_limit, best.hexes.shape[0])
         if needs_fit and _refinement_affordable(left, len(best.hexes), settings):
             worst, samples, dists = _deviation(best)
             leaves = far_leaves(best.context.octree, samples, dists, FIT_MARGIN * bound)
@@ -258,7 +271,7 @@ def _improve_from(best, spent, top_level):
             if leaves.size:
                 hand_over = count("refine") < MAX_REFINEMENTS
                 step = ("fit", {"n_split_leaves": int(leaves.size), "deviation_before": worst},
-                        lambda: _refined_attempt(best, leaves, left, hand_over=hand_over, name="fit"))
+                        lambda: _refined_attempt(best, leaves, left, hand_over=hand_over, name="fit", max_hexes=limit))
         if (step is None and needs_quality and "refine" not in tried_out and count("refine") < MAX_REFINEMENTS
                 and _refinement_affordable(left, len(best.hexes), settings)):
             leaves = coarse_leaves_of_spots(best.context.octree, best.sj, best.hexes,
@@ -267,12 +280,12 @@ def _improve_from(best, spent, top_level):
             if leaves.size:
                 last = count("refine") + 1 == MAX_REFINEMENTS
                 step = ("refine", {"n_split_leaves": int(leaves.size)},
-                        lambda: _refined_attempt(best, leaves, left, hand_over=not last))
+                        lambda: _refined_attempt(best, leaves, left, hand_over=not last, max_hexes=limit))
         if step is None and needs_quality and "recut" not in tried_out and count("recut") < MAX_RECUTS:
             adds = recut_additions(best.sj, best.hexes, best.n_core, best.quad_owner, best.core_dual_index,
                                    best.context.hexes, best.core_mask)
             if adds.size:
-                step = ("recut", {"n_added": int(adds.size)}, lambda: _warm_attempt(best, adds, left, "recut"))
+                step = ("recut", {"n_added": int(adds.size)}, lambda: _warm_attempt(best, adds, left, "recut", max_hexes=limit))
         if (step is None and needs_quality and "resume" not in tried_out
                 and best.optimisation["stop_reason"] == STOP_HANDED_OVER):
             step = ("resume", {}, lambda: _warm_attempt(best, np.zeros(0, np.int64), left, "resume"))
@@ -283,8 +296,16 @@ def _improve_from(best, spent, top_level):
             break
         name, entry, run = step
         t0 = time.perf_counter()
-        attempt = run()
+        try:
+            attempt = run()
+        except _OverCount as over:
+            attempt = None
+            attempts.append({"kind": name, **entry, "min_sj": None, "n_hexes": over.n_hexes, "kept": False,
+                             "optimiser_seconds": 0.0, "skipped": "more hexes than the target allows"})
+            tried_out.add(name)
         runner.seconds[name] = round(runner.seconds.get(name, 0.0) + time.perf_counter() - t0, 4)
+        if attempt is None:
+            continue
         spent += attempt.optimisation["seconds"]
         tried = attempt
         branch = []
@@ -331,20 +352,23 @@ def _refinement_affordable(left, n_hexes, settings):
     return left >= max(RECUT_MIN_SHARE * settings.time_budget, REFINE_WORK_PER_HEX * n_hexes)
 
 
-def _warm_attempt(best, adds, left, name):
+def _warm_attempt(best, adds, left, name, max_hexes=None):
     """The core of ``best`` plus the dual hexes ``adds`` (none: the optimisation resumed),
-    meshed warm with ``left`` work seconds."""
+    meshed warm with ``left`` work seconds (``max_hexes``: see :func:`_mesh_from_core`)."""
     core_in = best.core_in.copy()
     core_in[adds] = True
-    return _mesh_from_core(best.context, core_in, left, _untimed(best.context.runner, name), name, warm=best)
+    return _mesh_from_core(best.context, core_in, left, _untimed(best.context.runner, name), name, warm=best,
+                           max_hexes=max_hexes)
 
 
-def _refined_attempt(best, leaves, left, hand_over=False, name="refine"):
+def _refined_attempt(best, leaves, left, hand_over=False, name="refine", max_hexes=None):
     """The octree of ``best`` with ``leaves`` split (:func:`_refined_context`), meshed warm
-    with ``left`` work seconds (progress and timing as the stage ``name``)."""
+    with ``left`` work seconds (progress and timing as the stage ``name``; ``max_hexes``: see
+    :func:`_mesh_from_core`)."""
     timed = _untimed(best.context.runner, name)
     context, cleared = _refined_context(best.context, leaves, timed)
-    return _mesh_from_core(context, cleared, left, timed, name, warm=_warm_in(best, context), hand_over=hand_over)
+    return _mesh_from_core(context, cleared, left, timed, name, warm=_warm_in(best, context), hand_over=hand_over,
+                           max_hexes=max_hexes)
 
 
 def _refined_context(c, leaves, timed):
@@ -516,7 +540,8 @@ def _core_with_layer(c: _Context, core_in, timed, warm=None) -> _Layered:
     return _Layered(keep, solids, restrict_report, core_hexes, c.kind[keep], core_node_dual, layer)
 
 
-def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=None, hand_over=False):
+def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=None, hand_over=False,
+                    max_hexes=None):
     """Components, restriction, buffer layer (:func:`_core_with_layer`), relaxation,
     untangling and optimisation of the dual hexes ``core_in`` (N,) bool; the optimiser gets
     ``time_budget`` work seconds.
@@ -528,9 +553,14 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
 
     ``warm``: a previous :class:`_Attempt` (a re-cut): nodes it had start where it left them
     (see :func:`_warm_core_points`, :func:`_warm_surface_points`) and the relaxation is skipped (it would undo that optimisation).
+
+    ``max_hexes``: raise :class:`_OverCount` instead of optimising when the mesh with its
+    buffer layer has more hexes (the count is fixed once the layer is built).
     """
     dist, runner = c.dist, c.runner
     layered = _core_with_layer(c, core_in, timed, warm)
+    if max_hexes is not None and layered.layer.hexes.shape[0] > max_hexes:
+        raise _OverCount(layered.layer.hexes.shape[0])
     keep, solids, restrict_report = layered.keep, layered.solids, layered.restriction
     core_hexes, core_kind, core_node_dual, layer = (layered.core_hexes, layered.core_kind, layered.core_node_dual,
                                                     layered.layer)

@@ -91,7 +91,9 @@ def assert_best_attempt_kept(result):
     if kept:
         assert np.isclose(final_sj, kept[-1])
         assert any(a["n_hexes"] == result.hexes.shape[0] for a in attempts if a["kept"])
-    assert all(a["min_sj"] <= final_sj for a in attempts if not a["kept"])
+    # (an attempt dropped unoptimised for its hex count has no minimum)
+    assert all(a["min_sj"] <= final_sj for a in attempts if not a["kept"] and "skipped" not in a)
+    assert all(a["min_sj"] is None and a["optimiser_seconds"] == 0 for a in attempts if "skipped" in a)
     assert np.isclose(result.report["final"]["optimisation"]["min_sj_after"], final_sj)
     return attempts
 

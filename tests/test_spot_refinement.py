@@ -248,3 +248,43 @@ def test_fill_concave_notches_counts_finer_leaves_already_there():
     expected = np.r_[leaves, _leaves_at(tree, 3, [(4, 3, 2), (3, 4, 2)])]
     assert np.sort(filled).tolist() == np.sort(expected).tolist()
     assert fill_concave_notches(tree, np.zeros(0, np.int64)).size == 0
+
+
+def test_a_refinement_past_the_hex_count_is_dropped_before_its_optimisation(monkeypatch):
+    """With ``target_hexes``, a refined mesh that already has more hexes than the attempts may
+    keep (``TARGET_HEXES_SLACK``, or the best mesh's count) is not optimised: it could not be
+    kept, and its budget goes to the next attempt. Without a target the same refinement runs."""
+    from dataclasses import replace
+
+    from test_recut import _first_attempt
+
+    final, context, _, first = _first_attempt()
+    worst = first.hexes[np.argmin(first.sj)]
+    leaves = np.unique(leaves_containing(context.octree, final._node_grid(context.points_q, first.core_node_dual,
+                                                                          first.partner)[worst]))
+    monkeypatch.setattr(final, "coarse_leaves_of_spots", lambda *args, **kwargs: leaves)
+    monkeypatch.setattr(final, "recut_additions", lambda *args: np.zeros(0, dtype=np.int64))
+    monkeypatch.setattr(final, "MAX_REFINEMENTS", 1)
+    optimised = []
+    real_optimize = final.optimize_mesh
+
+    def counting_optimize(points, hexes, *args, **kwargs):
+        optimised.append(len(hexes))
+        return real_optimize(points, hexes, *args, **kwargs)
+
+    monkeypatch.setattr(final, "optimize_mesh", counting_optimize)
+    n = first.hexes.shape[0]
+    for target_hexes in (None, 8):  # 8: the limit is the first mesh's own count
+        optimised.clear()
+        settings = context.settings.with_(quality_target=0.95, max_deviation=0.0, target_hexes=target_hexes,
+                                          time_budget=5.0)
+        start = replace(first, context=replace(context, settings=settings))
+        best, attempts = final._improve(start, 0.0)
+        refine = attempts[0]
+        assert refine["kind"] == "refine" and refine["n_hexes"] > n, attempts
+        if target_hexes is None:
+            assert optimised and optimised[0] == refine["n_hexes"] and "skipped" not in refine
+        else:
+            assert refine["skipped"] and refine["optimiser_seconds"] == 0.0 and not refine["kept"]
+            assert refine["min_sj"] is None and n + 1 not in optimised and refine["n_hexes"] not in optimised
+            assert best.hexes.shape[0] <= n
