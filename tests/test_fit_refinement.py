@@ -95,7 +95,7 @@ def test_a_quality_attempt_that_leaves_the_deviation_bound_is_not_kept(monkeypat
     monkeypatch.setattr(final, "recut_additions", lambda *args: np.array([0]))
     for scale, kept in ((1.0, True), (1.05, False)):
         attempt = replace(first, points=centre + scale * (first.points - centre), sj=first.sj + 0.01)
-        monkeypatch.setattr(final, "_warm_attempt", lambda *args, attempt=attempt: attempt)
+        monkeypatch.setattr(final, "_warm_attempt", lambda *args, attempt=attempt, **kwargs: attempt)
         best, attempts = final._improve(replace(first), 0.0)
         recuts = [a for a in attempts if a["kind"] == "recut"]
         assert len(recuts) == 1 and recuts[0]["kept"] is kept, (scale, attempts)
