@@ -285,7 +285,8 @@ def _improve_from(best, spent, top_level):
             adds = recut_additions(best.sj, best.hexes, best.n_core, best.quad_owner, best.core_dual_index,
                                    best.context.hexes, best.core_mask)
             if adds.size:
-                step = ("recut", {"n_added": int(adds.size)}, lambda: _warm_attempt(best, adds, left, "recut", max_hexes=limit))
+                step = ("recut", {"n_added": int(adds.size)},
+                        lambda: _warm_attempt(best, adds, left, "recut", max_hexes=limit))
         if (step is None and needs_quality and "resume" not in tried_out
                 and best.optimisation["stop_reason"] == STOP_HANDED_OVER):
             step = ("resume", {}, lambda: _warm_attempt(best, np.zeros(0, np.int64), left, "resume"))
