@@ -240,10 +240,14 @@ def _improve_from(best, spent, top_level):
     def count(kind):
         return sum(a["kind"] == kind and "branch" not in a for a in attempts)
 
+    def count_limit(than):
+        """With ``target_hexes``: the most hexes an attempt replacing ``than`` may have (the
+        count's slack, or no more than ``than``); else None."""
+        return None if hex_limit is None else max(hex_limit, than.hexes.shape[0])
+
     def within_count(attempt, than):
-        """With ``target_hexes``: ``attempt`` stays within the count's slack or grows no more
-        than ``than``."""
-        return hex_limit is None or attempt.hexes.shape[0] <= max(hex_limit, than.hexes.shape[0])
+        limit = count_limit(than)
+        return limit is None or attempt.hexes.shape[0] <= limit
 
     def better(attempt, than):
         """A higher minimum, within the count, and within the deviation bound when ``than``
@@ -262,8 +266,7 @@ def _improve_from(best, spent, top_level):
         if left < RECUT_MIN_SHARE * settings.time_budget:
             break
         step = None
-        # an attempt with more hexes than ``within_count`` allows is dropped unoptimised
-        limit = None if hex_limit is None else max(hex_limit, best.hexes.shape[0])
+        limit = count_limit(best)  # an attempt past it is dropped unoptimised
         if needs_fit and _refinement_affordable(left, len(best.hexes), settings):
             worst, samples, dists = _deviation(best)
             leaves = far_leaves(best.context.octree, samples, dists, FIT_MARGIN * bound)
