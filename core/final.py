@@ -303,13 +303,12 @@ def _improve_from(best, spent, top_level):
         try:
             attempt = run()
         except _OverCount as over:
-            attempt = None
             attempts.append({"kind": name, **entry, "min_sj": None, "n_hexes": over.n_hexes, "kept": False,
                              "optimiser_seconds": 0.0, "skipped": "more hexes than the target allows"})
             tried_out.add(name)
-        runner.seconds[name] = round(runner.seconds.get(name, 0.0) + time.perf_counter() - t0, 4)
-        if attempt is None:
             continue
+        finally:
+            runner.seconds[name] = round(runner.seconds.get(name, 0.0) + time.perf_counter() - t0, 4)
         spent += attempt.optimisation["seconds"]
         tried = attempt
         branch = []
