@@ -181,7 +181,9 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
         "attempts": attempts,
     }
     if settings.max_deviation > 0:  # usually measured already by the fit rule
-        worst, _, dists = runner.timed("deviation", _deviation, best)
+        runner.step("deviation", 0.0, "deviation...")
+        worst, _, dists = _deviation(best)
+        runner.step("deviation", 1.0, "deviation done")
         diagonal = surface_diagonal(surface)
         final_report["deviation"] = {"max": worst, "max_rel": worst / diagonal,
                                      "mean_rel": float(dists.mean()) / diagonal if dists.size else 0.0,
@@ -341,11 +343,16 @@ def _improve_from(best, spent, top_level):
 
 def _deviation(attempt):
     """``(max, samples, distances)``: the two-sided deviation of ``attempt`` from the surface
-    (:func:`.fit_refinement.deviation_samples`), input units; measured once per attempt."""
+    (:func:`.fit_refinement.deviation_samples`), input units; measured once per attempt, its
+    seconds added to the stage ``deviation`` (the fit rule and the attempts' comparisons
+    measure it between the timed stages: bumpy_torus at the authors' count 1.9 s)."""
     if attempt.deviation is None:
+        runner = attempt.context.runner
+        t0 = time.perf_counter()
         samples, dists = deviation_samples(attempt.points, attempt.hexes, attempt.context.surface,
                                            attempt.context.dist)
         attempt.deviation = (float(dists.max()) if dists.size else 0.0, samples, dists)
+        runner.seconds["deviation"] = round(runner.seconds.get("deviation", 0.0) + time.perf_counter() - t0, 4)
     return attempt.deviation
 
 

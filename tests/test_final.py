@@ -77,6 +77,15 @@ def test_bone_recut_keeps_the_better_mesh(bone):
     assert_best_attempt_kept(result)
 
 
+def test_bone_deviation_measurements_are_timed_as_their_stage(bone):
+    # the fit rule measures the deviation of the first mesh between the timed stages; the
+    # report's "deviation" seconds must count it (it showed 0.0: the final report's call hit
+    # the cached value)
+    _, result = bone
+    assert result.report["final"]["deviation"]["max_rel"] > 0
+    assert result.report["seconds"]["deviation"] > 0
+
+
 def test_bone_output_is_in_input_units(bone):
     surface, result = bone
     lo, hi = surface.bbox
