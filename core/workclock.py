@@ -8,8 +8,11 @@ measure their budget in *work seconds*: every costly primitive they call (qualit
 the energy kernel, projections onto the surface, the polish iterations) is charged
 ``a + b * n`` seconds, ``n`` its size (hexes, points, LP non-zeros times iterations), with
 constants fitted on the reference 2-core machine (``COSTS``, see :func:`fit_costs`). On that
-machine, alone, a work second is about a wall second; on a slower or busier one the run takes
-longer and gives the same mesh.
+machine, alone, a work second was about a wall second when they were fitted; the kernels have
+got faster since without a re-fit (see below), so a work second is now about half a wall
+second there (a bunny optimisation charged its quality kernels 3x, its LPs 2.4x and its energy
+kernels 1.6x their wall time; the bunny's four optimisations, 120 work seconds, took 55 s).
+On a slower or busier machine the run takes longer and gives the same mesh.
 
 A wall-clock guard remains (``WALL_GUARD`` times the budget, plus ``WALL_SLACK`` seconds) so a
 run on a much slower machine still ends; a run it stops says so (``report["wall_guard"]``),
