@@ -120,24 +120,19 @@ spinning, which made everything else several times slower on the shared 2-core m
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import quality as _quality
 from . import workclock as _wc
 from .coloring import conflict_graph, independent_sets
 from .errors import CancelledError
+from .global_sweep import UNTANGLE_ER_FACTOR, GlobalSweep
+from .hex_kernels import (BLOCK, FRAME_SCALE, INVOLVES, edge_stats, element_sj, local_hexes,
+                          metered_quality as _q, min_norm_point, slot_frame_gradients, unit_rows)
 from .maxmin import polish_min_sj
-from .parallel import block_slices, imap_blocks
 from .topology import csr_pairs as _csr, gather_rows as _gather
 from .unique import unique
-from .untangle import dot_1d as _dot  # without BLAS (see the kernels' note)
-
-#: the quality module with its kernels charged to the work clock (:mod:`.workclock`)
-_q = _wc.Metered(_quality, ("scaled_jacobian", "frame_scaled_jacobians", "frame_jacobians", "edge_lengths",
-                            "edge_ratio"))
 
 __all__ = [
     "OptimizeOptions",
@@ -166,34 +161,10 @@ _ALPHA_MAX = 0.5
 _FAIL_SHRINK = 0.1
 _ACTIVE_DELTA = 0.01  # frames within this SJ of a vertex's worst one join its max-min set
 _MAX_ACTIVE = 16  # max frames per vertex in the min-norm problem (the lowest are kept)
-_MINNORM_ITERS = 40
 _SOFTMIN_BETA = 40.0
-# global sweeps
-_Q_POWER = 4
-_UNTANGLE_WEIGHT = 1.0
-_LBFGS_MEMORY = 8
-_FIRST_REL_STEP = 0.05  # first L-BFGS step: largest node displacement / local edge length
-_MAX_REL_STEP = 0.3  # cap of any L-BFGS step, same unit
-_LINE_TRIES = 6
-_LINE_SHRINK = 0.25
-_REVERT_ROUNDS = 40
-_MIN_REL_MOVE = 1e-3  # nodes whose step is below this fraction of the largest one stay put
-_BACKTRACK = 0.25  # per-node displacement factor applied around a hex that violates the safeguard
-_BACKTRACK_MIN = 0.05  # below this factor the node is reverted exactly
-_GLOBAL_MIN_DECREASE = 1e-3  # relative energy decrease per sweep below which it has converged
 _BAND = 0.05  # after each global quality sweep, vertex moves for hexes within this of the min
-_UNTANGLE_ER_FACTOR = 4.0  # edge-ratio cap while untangling, times max_edge_ratio
-_ER_ACTIVE = 4.0  # hexes with a larger edge ratio join the global quality region
-#: Hexes per block in the kernels (bounds temporaries to ~20 MB).
-_BLOCK = 4096
 #: the vertex-move trials of a colour class are evaluated together up to this many hexes
-_TRIAL_GROUP_HEXES = 4 * _BLOCK
-#: Normalisation of the raw frame Jacobians: the centre frame's axes are sums of 4 edges.
-_FRAME_SCALE = np.array([64.0] + [1.0] * 8)
-#: ``(8, 9, 3)``: weight of node n in vector k of frame f (chain rule of the gradients).
-_NODE_FRAME_WEIGHTS = np.ascontiguousarray(_q.FRAME_WEIGHTS.transpose(2, 0, 1))
-#: ``(8, 9)``: node n enters frame f.
-_INVOLVES = np.ascontiguousarray(np.any(_q.FRAME_WEIGHTS != 0, axis=1).T)
+_TRIAL_GROUP_HEXES = 4 * BLOCK
 
 
 @dataclass
@@ -317,228 +288,6 @@ class _Topology:
 
 
 # --------------------------------------------------------------------------------------------
-# Kernels
-# --------------------------------------------------------------------------------------------
-
-def _local_hexes(m):
-    return np.arange(8 * m, dtype=np.int64).reshape(m, 8)
-
-
-def _element_sj(C, hexes=None):
-    """Exact element SJ ``(m,)`` (core.quality) of hexes given by coordinates ``C (m, 8, 3)``,
-    or by points ``C (k, 3)`` and node lists ``hexes (m, 8)`` (the same values, without the
-    ``(m, 8, 3)`` gather)."""
-    if hexes is None:
-        return _q.scaled_jacobian(C.reshape(-1, 3), _local_hexes(len(C)))
-    return _q.scaled_jacobian(C, hexes)
-
-
-def _edge_stats(C, hexes=None):
-    """Edge ratio ``(m,)`` (inf if degenerate) and mean edge length ``(m,)`` of hexes given as
-    for :func:`_element_sj`."""
-    if hexes is None:
-        C, hexes = C.reshape(-1, 3), _local_hexes(len(C))
-    length = _q.edge_lengths(C, hexes)
-    lo, hi = length.min(axis=1), length.max(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        er = hi / lo
-    er[~(lo * lo > _q.DEGENERATE_REL_TOL_SQ * hi * hi) | ~np.isfinite(er)] = np.inf
-    return er, length.mean(axis=1)
-
-
-def _unit(x):
-    """Rows of ``x`` (n, 3) normalised; zero (or non-finite) rows give 0."""
-    ln = np.linalg.norm(x, axis=1)
-    ok = (ln > 0) & np.isfinite(ln)
-    out = np.zeros_like(x)
-    out[ok] = x[ok] / ln[ok, None]
-    return out
-
-
-# Kernels work component-major: ``P (3, 8, m)`` node coordinates of m hexes, frame vectors
-# ``(3, 9, m)``, per-hex values ``(9, m)`` / ``(m,)``. They use only element-wise numpy (no BLAS
-# call, whose spinning worker threads slow everything down on a shared 2-core machine).
-_CF = _q.CORNER_FRAME_NODES  # (8, 4): origin, a-end, b-end, c-end of the corner frames
-_CW = _q.CENTRE_FRAME_WEIGHTS  # (3, 8)
-_CENTRE_PLUS = [np.flatnonzero(_CW[k] > 0) for k in range(3)]
-_CENTRE_MINUS = [np.flatnonzero(_CW[k] < 0) for k in range(3)]
-# the 12 edges in 3 groups of 4 whose start nodes and end nodes are distinct within a group
-_EDGE_GROUPS = [np.arange(0, 4), np.arange(4, 8), np.arange(8, 12)]
-#: inverse permutations of the columns of _CF: node n is the origin of corner frame
-#: _CF_INV[n, 0], the a-end of corner frame _CF_INV[n, 1], ...
-_CF_INV = np.argsort(_CF, axis=0)
-
-
-def _cm(C):
-    """``(m, 8, 3)`` -> contiguous component-major ``(3, 8, m)``."""
-    return np.ascontiguousarray(C.transpose(2, 1, 0))
-
-
-def _cross_cm(u, v):
-    """Cross product of component-major arrays ``(3, ...)``."""
-    return np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
-
-
-def _frame_vectors_cm(P):
-    """Frame vectors ``a, b, c`` ``(3, 9, m)`` (frame 0 = centre, 1 + n = corner n)."""
-    m = P.shape[2]
-    vec = []
-    for k in range(3):
-        out = np.empty((3, 9, m))
-        plus, minus = np.take(P, _CENTRE_PLUS[k], axis=1), np.take(P, _CENTRE_MINUS[k], axis=1)
-        out[:, 0] = plus.sum(axis=1) - minus.sum(axis=1)
-        np.subtract(np.take(P, _CF[:, 1 + k], axis=1), np.take(P, _CF[:, 0], axis=1), out=out[:, 1:])
-        vec.append(out)
-    return vec
-
-
-def _frame_vector_gradients_to_nodes(Ga, Gb, Gc):
-    """Chain rule: gradients w.r.t. the frame vectors ``(3, 9, m)`` -> nodes ``(3, 8, m)``."""
-    g = np.zeros((3, 8, Ga.shape[2]))
-    for k, G in enumerate((Ga, Gb, Gc)):
-        g += _CW[k][None, :, None] * G[:, 0:1]
-        # each column of _CF is a permutation: g[:, _CF[j, c]] += G[:, 1 + j] is a gather by
-        # the inverse permutation (the same additions, no scatter)
-        g += np.take(G, 1 + _CF_INV[:, 1 + k], axis=1)
-        g -= np.take(G, 1 + _CF_INV[:, 0], axis=1)
-    return g
-
-
-def _sj_and_grad_cm(a, b, c, edge_sq_max, want_grad=True):
-    """Frame J, SJ ``(9, m)`` (-1 where degenerate), degenerate mask, dJ/dv and dSJ/dv.
-
-    dJ/da = b x c (cyclic), dSJ/da = (b x c)/(|a||b||c|) - SJ a/|a|^2 (docs/formulas.md);
-    degenerate as in :mod:`core.quality` (a vector of squared length <= DEGENERATE_REL_TOL_SQ
-    times the hex's largest squared edge): SJ = -1, zero SJ gradient. Returns
-    ``(J, SJ, bad, (dJa, dJb, dJc), (inv, la, lb, lc))`` with ``inv = 1/(|a||b||c|)``.
-    """
-    bxc = _cross_cm(b, c)
-    jac = (a * bxc).sum(axis=0)
-    la, lb, lc = (a * a).sum(axis=0), (b * b).sum(axis=0), (c * c).sum(axis=0)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        inv = 1.0 / np.sqrt(la * lb * lc)
-        sj = jac * inv
-    bad = (np.minimum(np.minimum(la, lb), lc) <= _q.DEGENERATE_REL_TOL_SQ * edge_sq_max) | ~np.isfinite(sj)
-    sj[bad] = -1.0
-    dj = (bxc, _cross_cm(c, a), _cross_cm(a, b)) if want_grad else None
-    return jac, sj, bad, dj, (inv, la, lb, lc)
-
-
-def _edges_cm(P):
-    """Edge vectors ``(3, 12, m)`` (VTK edge order) and squared lengths ``(12, m)``."""
-    ev = np.take(P, _q.HEX_EDGES[:, 1], axis=1) - np.take(P, _q.HEX_EDGES[:, 0], axis=1)
-    return ev, (ev * ev).sum(axis=0)
-
-
-def _slot_frame_gradients(C, slot):
-    """:func:`_slot_frame_gradient_terms`, charged to the work clock (as an energy kernel)."""
-    with _wc.timed("energy", len(C)):
-        return _slot_frame_gradient_terms(C, slot)
-
-
-def _slot_frame_gradient_terms(C, slot):
-    """Per-frame gradients w.r.t. one node per hex: ``dSJ (m, 9, 3)`` and ``dJ (m, 9, 3)``.
-
-    ``C`` (m, 8, 3) hex coordinates, ``slot`` (m,) the local index (0..7) of the node. Chain
-    rule through :data:`core.quality.FRAME_WEIGHTS`; frames without the node get zero. J is
-    the raw frame Jacobian (centre frame not divided by 64).
-    """
-    P = _cm(C)
-    a, b, c = _frame_vectors_cm(P)
-    _, le2 = _edges_cm(P)
-    jac, sj, bad, dj, (inv, la, lb, lc) = _sj_and_grad_cm(a, b, c, le2.max(axis=0))
-    wl = _NODE_FRAME_WEIGHTS[slot].transpose(2, 1, 0)  # (3 vectors, 9, m)
-    gsj = np.zeros((3, 9, len(C)))
-    gj = np.zeros((3, 9, len(C)))
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for k, (v, lv) in enumerate(((a, la), (b, lb), (c, lc))):
-            dsj = inv * dj[k] - (sj / lv) * v
-            gsj += wl[k] * dsj
-            gj += wl[k] * dj[k]
-    gsj[:, bad] = 0.0
-    gsj[~np.isfinite(gsj)] = 0.0
-    return gsj.transpose(2, 1, 0), gj.transpose(2, 1, 0)
-
-
-def _energy_terms(P, href, t_obj, eps_j, log_spread, edge_weight, want_grad):
-    """Per-hex global energy ``(m,)`` and its node gradient ``(m, 8, 3)`` (or None).
-
-    ``P`` (3, 8, m) component-major hex coordinates (see :func:`_cm`), ``href`` (m,) fixed
-    reference edge length of each hex (input units; normalises the Jacobian term). Terms (all
-    dimensionless): SJ deficit^4 over the 9 frames, untangling term ``max(0, eps_j -
-    J/(href^3 scale))^2`` and the edge-length term (see the module docstring).
-    """
-    a, b, c = _frame_vectors_cm(P)
-    ev, le2 = _edges_cm(P)
-    jac, sj, bad, dj, (inv, la, lb, lc) = _sj_and_grad_cm(a, b, c, le2.max(axis=0), want_grad)
-    dq = np.maximum(0.0, t_obj - sj)
-    norm = _FRAME_SCALE[:, None] * href[None, :] ** 3
-    du = np.maximum(0.0, eps_j - jac / norm)
-    le = np.sqrt(le2)
-    lbar = le.mean(axis=0)
-    lsafe = np.maximum(le, 1e-12 * lbar)
-    r = np.log(lsafe / lbar)
-    ex = np.maximum(0.0, np.abs(r) - log_spread)
-    dq2 = dq * dq
-    e = (dq2 * dq2).sum(axis=0) + _UNTANGLE_WEIGHT * (du * du).sum(axis=0) \
-        + edge_weight * (ex * ex).sum(axis=0)
-    if not want_grad:
-        return e, None
-    wq = np.where(bad, 0.0, -_Q_POWER * dq2 * dq)
-    wu = -2.0 * _UNTANGLE_WEIGHT * du / norm
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        coef = np.where(bad, wu, wq * inv + wu)
-        wsj = np.where(bad, 0.0, wq * sj)
-        G = [coef * dj[k] - (wsj / lv) * v for k, (v, lv) in enumerate(((a, la), (b, lb), (c, lc)))]
-    for Gk in G:
-        Gk[~np.isfinite(Gk)] = 0.0
-    g = _frame_vector_gradients_to_nodes(*G)
-    dr = 2.0 * edge_weight * ex * np.sign(r)
-    dl = dr / lsafe - dr.sum(axis=0) / (12.0 * lbar)
-    ge = (dl / lsafe) * ev  # (3, 12, m)
-    ge[~np.isfinite(ge)] = 0.0
-    for grp in _EDGE_GROUPS:
-        g[:, _q.HEX_EDGES[grp, 1]] += ge[:, grp]
-        g[:, _q.HEX_EDGES[grp, 0]] -= ge[:, grp]
-    return e, g.transpose(2, 1, 0)
-
-
-def _simplex_projection(z):
-    """Euclidean projection of each row of ``z`` (n, K) onto the probability simplex."""
-    k = z.shape[1]
-    u = -np.sort(-z, axis=1)
-    css = np.cumsum(u, axis=1) - 1.0
-    cond = u - css / np.arange(1, k + 1) > 0
-    rho = np.maximum(cond.sum(axis=1), 1)
-    theta = css[np.arange(len(z)), rho - 1] / rho
-    return np.maximum(z - theta[:, None], 0.0)
-
-
-def _min_norm_point(G, valid, iters=_MINNORM_ITERS):
-    """Point of minimum norm in the convex hull of the valid rows of each ``G[i]`` (n, K, 3).
-
-    Accelerated projected gradient (FISTA) on the simplex weights, vectorised over i. If the
-    point p is non-zero, ``g_k . p >= |p|^2`` for every valid k: ``p/|p|`` is the steepest
-    ascent direction of ``min_k g_k . d`` (Freitag & Plassmann's max-min direction).
-    """
-    scale = np.sqrt(np.einsum("nkd,nkd->nk", G, G)).max(axis=1)
-    scale[scale == 0] = 1.0
-    Gs = G / scale[:, None, None]
-    lips = np.einsum("nkd,nkd->n", Gs, Gs) + 1e-12
-    lam = valid / np.maximum(valid.sum(axis=1), 1)[:, None]
-    y = lam.copy()
-    t = 1.0
-    for _ in range(iters):
-        p = np.einsum("nk,nkd->nd", y, Gs)
-        grad = np.einsum("nkd,nd->nk", Gs, p)
-        lam_new = _simplex_projection(np.where(valid, y - grad / lips[:, None], -1e6))
-        t_new = 0.5 * (1.0 + math.sqrt(1.0 + 4.0 * t * t))
-        y = lam_new + ((t - 1.0) / t_new) * (lam_new - lam)
-        lam, t = lam_new, t_new
-    return np.einsum("nk,nkd->nd", lam, Gs) * scale[:, None]
-
-
-# --------------------------------------------------------------------------------------------
 # Vertex batches
 # --------------------------------------------------------------------------------------------
 
@@ -647,7 +396,7 @@ class _Optimizer:
                 floor = float(self.sj[~tangled].min())
         return np.where(sj_old > self.o.untangle_sj, np.minimum(sj_old, max(floor, gmin)), gmin)
 
-    def _project(self, x, on_surface):
+    def project_nodes(self, x, on_surface):
         if on_surface.any():
             x = x.copy()
             with _wc.timed("project", int(on_surface.sum())):
@@ -676,7 +425,7 @@ class _Optimizer:
         n = np.zeros((len(verts), 3))
         ok = sw > 0
         n[ok] = P[verts[ok]] - mean[ok] / sw[ok, None]
-        return _unit(n)
+        return unit_rows(n)
 
     def active_vertices(self, hex_mask, rings=0):
         """Movable nodes of the masked hexes, grown by ``rings`` hex rings."""
@@ -709,7 +458,7 @@ class _Optimizer:
         n = len(b.verts)
         d = np.zeros((n, 3))
         step = np.full(n, np.nan)
-        inv = _INVOLVES[b.slot] & (np.abs(gs).sum(axis=2) > 0)
+        inv = INVOLVES[b.slot] & (np.abs(gs).sum(axis=2) > 0)
         m_inv = b.vmin(np.where(inv, fs, np.inf).min(axis=1))
         act = inv & (fs <= m_inv[b.owner][:, None] + _ACTIVE_DELTA) & (fs < self.t_obj)
         r, f = np.nonzero(act)
@@ -727,7 +476,7 @@ class _Optimizer:
         G[own, rank] = gs[r, f]
         valid[own, rank] = True
         has = np.flatnonzero(valid.any(axis=1))
-        p = _min_norm_point(G[has], valid[has])
+        p = min_norm_point(G[has], valid[has])
         pn = np.linalg.norm(p, axis=1)
         gmax = np.sqrt(np.einsum("nkd,nkd->nk", G[has], G[has])).max(axis=1)
         ok = pn > 1e-6 * gmax
@@ -751,8 +500,8 @@ class _Optimizer:
         """Line-search moves of one independent set; returns the number of moved vertices."""
         b = _Batch(self, verts)
         n = len(verts)
-        fs0 = _q.frame_scaled_jacobians(b.C0.reshape(-1, 3), _local_hexes(b.m))
-        er0, hmean0 = _edge_stats(b.C0)
+        fs0 = _q.frame_scaled_jacobians(b.C0.reshape(-1, 3), local_hexes(b.m))
+        er0, hmean0 = edge_stats(b.C0)
         sj_hex0 = fs0.min(axis=1)
         m0 = b.vmin(sj_hex0)
         untangle_v = m0 <= self.o.untangle_sj
@@ -762,9 +511,9 @@ class _Optimizer:
         h = b.vsum(hmean0) / b.counts
         gs = np.empty((b.m, 9, 3))
         gj = np.empty((b.m, 9, 3))
-        for s in range(0, b.m, _BLOCK):
-            sl = slice(s, min(s + _BLOCK, b.m))
-            gs[sl], gj[sl] = _slot_frame_gradients(b.C0[sl], b.slot[sl])
+        for s in range(0, b.m, BLOCK):
+            sl = slice(s, min(s + BLOCK, b.m))
+            gs[sl], gj[sl] = slot_frame_gradients(b.C0[sl], b.slot[sl])
         x0 = self.P[verts]
         on_s = self.surface[verts]
         if on_s.any():  # surface nodes: gradients on the tangent plane
@@ -778,9 +527,9 @@ class _Optimizer:
         dirs = []  # (unit direction (n, 3) or 0, base step (n,) in input units)
         if jn0 is not None:  # untangle mode: Jacobian ascent on the offending frames
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                wu = (jn0 < self.o.untangle_jn) / (hmean0[:, None] ** 3 * _FRAME_SCALE[None, :])
+                wu = (jn0 < self.o.untangle_jn) / (hmean0[:, None] ** 3 * FRAME_SCALE[None, :])
             wu[~np.isfinite(wu) | ~untangle_hex[:, None]] = 0.0
-            du = _unit(b.vsum(np.einsum("mf,mfd->md", wu, gj)))
+            du = unit_rows(b.vsum(np.einsum("mf,mfd->md", wu, gj)))
             du[quality_v] = 0.0
             dirs.append((du, alpha * h))
         # max-min direction with its predicted step (fallback: -grad of the objective)
@@ -788,21 +537,21 @@ class _Optimizer:
         fb = ~np.isfinite(step)
         if fb.any():
             wq = 2.0 * np.maximum(0.0, self.t_obj - fs0)
-            d[fb] = _unit(b.vsum(np.einsum("mf,mfd->md", wq, gs)))[fb]
+            d[fb] = unit_rows(b.vsum(np.einsum("mf,mfd->md", wq, gs)))[fb]
         d[~quality_v] = 0.0
         dirs.append((d, np.where(fb, alpha * h, step)))
         # soft minimum of v's frames below the objective target, trust-radius step
-        inv = _INVOLVES[b.slot]
+        inv = INVOLVES[b.slot]
         m_inv = b.vmin(np.where(inv, fs0, np.inf).min(axis=1))
         with np.errstate(over="ignore", under="ignore", invalid="ignore"):
             w = np.exp(-_SOFTMIN_BETA * (fs0 - m_inv[b.owner][:, None]))
         w[~inv | (fs0 >= self.t_obj) | ~np.isfinite(w)] = 0.0
-        ds = _unit(b.vsum(np.einsum("mf,mfd->md", w, gs)))
+        ds = unit_rows(b.vsum(np.einsum("mf,mfd->md", w, gs)))
         ds[~quality_v] = 0.0
         dirs.append((ds, alpha * h))
 
         keep = self.keep_levels(sj_hex0)
-        er_cap = np.maximum(er0, _UNTANGLE_ER_FACTOR * self.o.max_edge_ratio if self.untangling
+        er_cap = np.maximum(er0, UNTANGLE_ER_FACTOR * self.o.max_edge_ratio if self.untangling
                             else self.local_er)
         best_f = np.full(n, -1.0)  # accepted relative step (step / h), -1 = none
         best_m = np.full(n, -np.inf)
@@ -857,11 +606,11 @@ class _Optimizer:
         for g in range(0, len(tries), group):
             part = tries[g:g + group]
             k = len(part)
-            cand = self._project(np.concatenate([x for _, _, x in part]),
+            cand = self.project_nodes(np.concatenate([x for _, _, x in part]),
                                  np.concatenate([on_s & ok for ok, _, _ in part]))
             C = np.concatenate([b.with_positions(cand[i * n:(i + 1) * n]) for i in range(k)])
-            fs = _q.frame_scaled_jacobians(C.reshape(-1, 3), _local_hexes(len(C)))
-            er, hm = _edge_stats(C)
+            fs = _q.frame_scaled_jacobians(C.reshape(-1, 3), local_hexes(len(C)))
+            er, hm = edge_stats(C)
             jn = self._jn(C, hm) if want_jn else None
             for i, (ok, step, _) in enumerate(part):
                 h = slice(i * b.m, (i + 1) * b.m)
@@ -869,9 +618,9 @@ class _Optimizer:
 
     def _jn(self, C, hmean):
         """Frame Jacobians ``(m, 9)`` divided by ``(h * [4 for the centre])^3``; -1 if undefined."""
-        jac = _q.frame_jacobians(C.reshape(-1, 3), _local_hexes(len(C)))
+        jac = _q.frame_jacobians(C.reshape(-1, 3), local_hexes(len(C)))
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            jn = jac / (hmean[:, None] ** 3 * _FRAME_SCALE[None, :])
+            jn = jac / (hmean[:, None] ** 3 * FRAME_SCALE[None, :])
         jn[~np.isfinite(jn)] = -1.0
         return jn
 
@@ -902,7 +651,7 @@ class _Optimizer:
         b = _Batch(self, verts)
         n = len(verts)
         sj_hex0 = self.sj[b.hex]
-        er0, _ = _edge_stats(b.C0)
+        er0, _ = edge_stats(b.C0)
         x0 = self.P[verts]
         on_s = self.surface[verts]
         # target means: surface nodes over surface neighbours, others over all edge neighbours
@@ -925,10 +674,10 @@ class _Optimizer:
         best_x = x0.copy()
         best_sj = sj_hex0.copy()
         for rho in _SMOOTH_FACTORS:
-            cand = self._project(x0 + rho * (mean - x0), on_s & ~done)
+            cand = self.project_nodes(x0 + rho * (mean - x0), on_s & ~done)
             C = b.with_positions(cand)
-            sjh = _element_sj(C)
-            er, _ = _edge_stats(C)
+            sjh = element_sj(C)
+            er, _ = edge_stats(C)
             acc = (b.vall((sjh >= keep) & (er <= er_cap)) & np.isfinite(cand).all(axis=1) & ~done
                    & np.any(cand != x0, axis=1))
             if acc.any():
@@ -954,7 +703,7 @@ class _Optimizer:
         o = self.o
         converged = False
         if global_phase:
-            glob = _GlobalSweep(self, untangling=(phase == "untangle"))
+            glob = GlobalSweep(self, untangling=(phase == "untangle"))
             glob.run(int(o.global_iterations))
             converged = glob.converged
             kind = "global"
@@ -991,216 +740,6 @@ class _Optimizer:
                 break
             moved += self.smooth_batch(cls, floor)
         return moved
-
-
-# --------------------------------------------------------------------------------------------
-# Global sweeps: preconditioned L-BFGS with the safeguard
-# --------------------------------------------------------------------------------------------
-
-class _GlobalSweep:
-    """L-BFGS on the smooth energy over an active region (see the module docstring).
-
-    The region is frozen for the lifetime of the object: active nodes ``act`` (global ids,
-    movable), the hexes touching them ``E``, their local node set and reference lengths.
-    """
-
-    def __init__(self, opt: _Optimizer, untangling):
-        self.opt = opt
-        o = opt.o
-        if untangling:
-            act = opt.active_vertices(opt.sj <= o.untangle_sj, rings=2)
-            self.er_cap = _UNTANGLE_ER_FACTOR * o.max_edge_ratio
-        else:
-            mask = opt.sj < opt.t_obj
-            if np.isfinite(o.max_edge_ratio):  # also shorten the edges of stretched hexes
-                mask |= _q.edge_ratio(opt.P, opt.hexes) > _ER_ACTIVE
-            act = opt.active_vertices(mask)
-            self.er_cap = o.max_edge_ratio
-        self.E = opt.topo.hexes_of(act) if len(act) else np.zeros(0, dtype=np.int64)
-        nodes, inverse = unique(opt.hexes[self.E].ravel(), return_inverse=True)
-        self.nodes = nodes
-        self.Hl = inverse.reshape(-1, 8)
-        self.HlT = np.ascontiguousarray(self.Hl.T)  # (8, hexes)
-        self.act = np.searchsorted(nodes, act)  # local ids of the active nodes
-        self.n_act = len(act)
-        self.on_s = opt.surface[act]
-        self.surf_local = np.zeros(len(nodes), dtype=bool)
-        self.surf_local[self.act[self.on_s]] = True
-        # local node -> local hex CSR (for re-evaluating hexes around reverted nodes)
-        self.nh_ptr, self.nh_hex = _csr(self.Hl.ravel(), np.repeat(np.arange(len(self.E)), 8), len(nodes))
-        # per energy block: its local nodes and the block's node slots numbered over them (the
-        # gradient is summed per block in the worker thread, then added to the region's)
-        self.block_nodes = []
-        for sl in block_slices(len(self.E), _BLOCK):
-            bn, binv = unique(self.Hl[sl].ravel(), return_inverse=True)
-            self.block_nodes.append((bn, binv))
-        X = opt.P[nodes]
-        _, self.href = _edge_stats(X, self.Hl) if len(self.E) else (None, np.zeros(0))
-        # per active node: mean reference length of its hexes (the preconditioner's scale)
-        flat = self.Hl.ravel()
-        hw = np.repeat(self.href, 8)
-        hs = np.bincount(flat, weights=hw, minlength=len(nodes))
-        hc = np.bincount(flat, minlength=len(nodes))
-        self.h = (hs / np.maximum(hc, 1))[self.act]
-        self.normals = opt.normals(act[self.on_s]) if self.on_s.any() else np.zeros((0, 3))
-        self.S, self.Y = [], []
-        self.first = True
-        self.converged = self.n_act == 0
-
-    # energy and gradient of the region at local positions X (k, 3)
-    def energy(self, X, want_grad=True):
-        o = self.opt.o
-        e = np.empty(len(self.E))
-        n_nodes = len(self.nodes)
-        XT = np.ascontiguousarray(X.T)  # (3, k): a block's gather is then component-major
-
-        def block(sl):  # in a worker thread: no clock charges here (see core.parallel)
-            t0 = time.perf_counter()
-            eb, gb = _energy_terms(XT[:, self.HlT[:, sl]], self.href[sl], self.opt.t_obj, o.untangle_jn,
-                                   self.opt.log_spread, o.edge_weight, want_grad)
-            e[sl] = eb
-            local = None
-            if want_grad:  # the block's gradient summed over its own nodes (in slot order)
-                bn, binv = self.block_nodes[sl.start // _BLOCK]
-                local = np.stack([np.bincount(binv, weights=gb[:, :, k].ravel(), minlength=len(bn))
-                                  for k in range(3)], axis=1)
-            return local, time.perf_counter() - t0
-
-        g = np.zeros((n_nodes, 3)) if want_grad else None
-        # blocks in order, a few computed ahead; each block's sums are added here in block
-        # order (the same additions as one node-sized bincount per block, bit for bit)
-        for sl, (local, seconds) in imap_blocks(block, len(self.E), _BLOCK):
-            _wc.charged("energy", sl.stop - sl.start, seconds)  # in block order, as one thread did
-            if want_grad:
-                g[self.block_nodes[sl.start // _BLOCK][0]] += local
-        if not want_grad:
-            return float(e.sum()), None
-        ga = g[self.act]
-        if self.on_s.any():
-            gs = ga[self.on_s]
-            ga[self.on_s] = gs - np.einsum("nd,nd->n", gs, self.normals)[:, None] * self.normals
-        ga[~np.isfinite(ga)] = 0.0
-        return float(e.sum()), ga
-
-    def _direction(self, g):
-        """Two-loop L-BFGS direction with the diagonal preconditioner h^2 (scale-free)."""
-        M = np.repeat(self.h ** 2, 3)
-        q = g.ravel().copy()
-        alphas = []
-        for s, y in zip(reversed(self.S), reversed(self.Y)):
-            a = _dot(s, q) / _dot(y, s)
-            alphas.append(a)
-            q -= a * y
-        if self.S:
-            s, y = self.S[-1], self.Y[-1]
-            gamma = _dot(s, y) / _dot(y, M * y)
-        else:
-            gamma = 1.0
-        r = gamma * M * q
-        for (s, y), a in zip(zip(self.S, self.Y), reversed(alphas)):
-            b = _dot(y, r) / _dot(y, s)
-            r += s * (a - b)
-        d = -r.reshape(-1, 3)
-        if self.on_s.any():
-            ds = d[self.on_s]
-            d[self.on_s] = ds - np.einsum("nd,nd->n", ds, self.normals)[:, None] * self.normals
-        return d
-
-    def _trial(self, X, D, sj_old, er_old):
-        """Positions ``X + D`` (surface nodes projected) passed through the safeguard.
-
-        The nodes of every violating hex get their displacement scaled by 1/4 (then zeroed,
-        i.e. reverted exactly) until no hex violates. Returns ``(Xt, sj, er, n_backtracked)``.
-        """
-        opt = self.opt
-        keep = opt.keep_levels(sj_old)
-        cap = np.maximum(er_old, self.er_cap)
-        mu = np.ones(len(X))
-
-        def place(idx):
-            x = X[idx] + mu[idx, None] * D[idx]
-            return opt._project(x, self.surf_local[idx] & (mu[idx] > 0))
-
-        moving = np.flatnonzero(np.any(D != 0, axis=1))
-        Xt = X.copy()
-        Xt[moving] = place(moving)
-        sj = _element_sj(Xt, self.Hl)
-        er, _ = _edge_stats(Xt, self.Hl)
-        touched = 0
-        for _ in range(_REVERT_ROUNDS):
-            bad = ~((sj >= keep) & (er <= cap))
-            if not bad.any():
-                return Xt, sj, er, touched
-            rev = unique(self.Hl[bad].ravel())
-            rev = rev[mu[rev] > 0]
-            if len(rev) == 0:  # cannot happen: unmoved hexes satisfy the safeguard
-                break
-            mu[rev] = np.where(mu[rev] > _BACKTRACK_MIN, mu[rev] * _BACKTRACK, 0.0)
-            Xt[rev] = place(rev)
-            touched += len(rev)
-            hx = unique(_gather(self.nh_ptr, self.nh_hex, rev)[1])
-            sj[hx] = _element_sj(Xt, self.Hl[hx])
-            er[hx] = _edge_stats(Xt, self.Hl[hx])[0]
-        return X.copy(), sj_old.copy(), er_old.copy(), touched
-
-    def run(self, iterations):
-        """Up to ``iterations`` L-BFGS iterations; returns the relative energy decrease."""
-        opt = self.opt
-        if self.converged:
-            return 0.0
-        X = opt.P[self.nodes].copy()
-        sj_old = opt.sj[self.E].copy()
-        er_old, _ = _edge_stats(X, self.Hl)
-        E0, g = self.energy(X)
-        E = E0
-        for _ in range(iterations):
-            if not opt.poll():
-                break
-            d = self._direction(g)
-            rel = np.linalg.norm(d, axis=1) / self.h
-            big = rel.max() if len(rel) else 0.0
-            if not big > 0 or not np.isfinite(big):
-                self.converged = True
-                break
-            tau = min(1.0, (_FIRST_REL_STEP if self.first else _MAX_REL_STEP) / big)
-            small = rel * tau < _MIN_REL_MOVE * big * tau  # negligible moves: skip (and skip projecting)
-            accepted = False
-            for _try in range(_LINE_TRIES):
-                if not opt.poll():
-                    break
-                D = np.zeros_like(X)
-                D[self.act] = np.where(small[:, None], 0.0, tau * d)
-                Xt, sj_t, er_t, nrev = self._trial(X, D, sj_old, er_old)
-                Et, gt = self.energy(Xt)
-                if Et < E and np.isfinite(Et):
-                    accepted = True
-                    break
-                tau *= _LINE_SHRINK
-            if not accepted:
-                if self.S:  # forget the curvature pairs and retry with a gradient step
-                    self.S, self.Y = [], []
-                    self.first = True
-                    continue
-                self.converged = True
-                break
-            s = (Xt[self.act] - X[self.act]).ravel()
-            y = (gt - g).ravel()
-            if _dot(s, y) > 1e-12 * math.sqrt(_dot(s, s) * _dot(y, y)):
-                self.S.append(s)
-                self.Y.append(y)
-                if len(self.S) > _LBFGS_MEMORY:
-                    self.S.pop(0)
-                    self.Y.pop(0)
-            self.first = False
-            X, E, g, sj_old, er_old = Xt, Et, gt, sj_t, er_t
-            opt.P[self.nodes[self.act]] = X[self.act]
-            opt.sj[self.E] = sj_old
-            opt.counts["global_steps"] += 1
-            opt.counts["global_backtracked_nodes"] += int(nrev)
-        dec = (E0 - E) / E0 if E0 > 0 else 0.0
-        if dec < _GLOBAL_MIN_DECREASE:
-            self.converged = True
-        return dec
 
 
 # --------------------------------------------------------------------------------------------

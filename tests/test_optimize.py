@@ -284,16 +284,18 @@ def test_a_sweep_regions_energy_and_gradient_are_its_hexes_terms_summed_per_node
     region: on a grid whose nodes are shared across blocks that must equal scattering every
     hex's node gradient (np.add.at) and summing its energy."""
     from core import optimize as opt_mod
+    from core.global_sweep import GlobalSweep
+    from core.hex_kernels import BLOCK, component_major, energy_terms
 
     points, hexes, _ = perturbed_grid(n=17, amplitude=0.3, seed=4)  # 4,913 hexes: two blocks
     opt = opt_mod._Optimizer(points, hexes, np.zeros(len(points), bool), None, np.zeros(len(points), bool),
                              OptimizeOptions(), None, opt_mod._wc.WorkClock())
-    region = opt_mod._GlobalSweep(opt, untangling=False)
-    assert len(region.E) > opt_mod._BLOCK and len(region.block_nodes) == 2
+    region = GlobalSweep(opt, untangling=False)
+    assert len(region.E) > BLOCK and len(region.block_nodes) == 2
     X = points[region.nodes] * 1.02
     e, g = region.energy(X)
     o = opt.o
-    eh, gh = opt_mod._energy_terms(opt_mod._cm(X[region.Hl]), region.href, opt.t_obj, o.untangle_jn,
+    eh, gh = energy_terms(component_major(X[region.Hl]), region.href, opt.t_obj, o.untangle_jn,
                                    opt.log_spread, o.edge_weight, True)
     full = np.zeros((len(region.nodes), 3))
     np.add.at(full, region.Hl.ravel(), gh.reshape(-1, 3))

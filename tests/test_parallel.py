@@ -7,6 +7,8 @@ import pytest
 
 from core import optimize, parallel
 from core import workclock as wc
+from core.global_sweep import GlobalSweep
+from core.hex_kernels import BLOCK
 
 
 def _perturbed_cubes(m, seed=0):
@@ -63,11 +65,11 @@ def test_a_bad_thread_count_is_refused(monkeypatch):
 def test_the_optimisers_energy_is_bit_identical_and_charged_alike(monkeypatch):
     """Energy and gradient of a global sweep region, and the work charged for them, do not
     depend on the thread count (blocks summed in block order; charges made by the caller)."""
-    P, H = _perturbed_cubes(2 * optimize._BLOCK + 5, seed=1)
+    P, H = _perturbed_cubes(2 * BLOCK + 5, seed=1)
     opt = optimize._Optimizer(P, H, np.zeros(len(P), bool), None, np.zeros(len(P), bool),
                               optimize.OptimizeOptions(), None, wc.WorkClock())
-    region = optimize._GlobalSweep(opt, untangling=False)
-    assert len(region.E) > optimize._BLOCK  # several blocks
+    region = GlobalSweep(opt, untangling=False)
+    assert len(region.E) > BLOCK  # several blocks
     X = P[region.nodes] * 1.01
     out = {}
     for threads in ("1", "2"):
