@@ -1,8 +1,9 @@
 """Benchmark: run the pipeline on every shared surface and print a table.
 
 Usage: ``python bench/run.py [--stage dual|final] [--models bunny,bone] [--match-reference]
-[--set target_hexes=N] [--json out.json]``; ``--from-json out.json`` prints the table of an
-earlier run again. Each model runs in its own subprocess so the peak RSS
+[--set target_hexes=N] [--json out.json]``; ``--from-json out.json`` prints the tables of an
+earlier run again. Two tables: quality, counts and totals per model, then wall seconds per
+stage (:func:`stage_row`). Each model runs in its own subprocess so the peak RSS
 column is per model. Reads ../shared/bench (or $HEXMESH_SHARED/bench); never copies it.
 Targets (issue core-1/core-2) live here, not in tests.
 """
@@ -84,6 +85,44 @@ def table_row(rep: dict, ref: dict) -> str:
     )
 
 
+#: the per-stage table: column -> the report's stages (``report["seconds"]``) it adds up
+STAGE_COLUMNS = {
+    "oct+dual": ("sizing", "octree", "dual"),
+    "density": ("density_search",),
+    "distance": ("distance_index", "signed_distance"),
+    "core": ("clearing", "components", "restriction", "buffer_layer"),
+    "relax": ("relax",),
+    "untangle": ("untangle",),
+    "optimise": ("optimise",),
+    "fit": ("fit",),
+    "refine": ("refine",),
+    "recut": ("recut",),
+    "resume": ("resume",),
+    "deviation": ("deviation",),
+}
+STAGE_HEADER = f"{'model':14s} " + " ".join(f"{c:>9s}" for c in STAGE_COLUMNS) + f" {'other':>9s} {'total':>9s}"
+
+
+def stage_row(rep: dict) -> str:
+    """Wall seconds per stage of a model's report (the density search includes its octrees,
+    duals and distances; the attempts after the first optimisation (fit, refine, recut,
+    resume) include their rebuilds); ``other``: reading, repair and reporting, the rest of the
+    total."""
+    if "error" in rep:
+        return f"{rep['model']:14s} ERROR"
+    s = rep.get("seconds", {})
+    cols = [sum(s.get(k, 0.0) for k in keys) for keys in STAGE_COLUMNS.values()]
+    other = rep["seconds_total"] - sum(s.values())
+    return f"{rep['model']:14s} " + " ".join(f"{c:9.2f}" for c in cols) + f" {other:9.2f} {rep['seconds_total']:9.2f}"
+
+
+def print_stage_table(rows):
+    print("\nseconds per stage")
+    print(STAGE_HEADER)
+    for rep in rows:
+        print(stage_row(rep))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--stage", default="final", choices=("octree", "dual", "final"))
@@ -96,8 +135,10 @@ def main(argv=None):
     ref = reference()
     print(HEADER)
     if args.from_json:
-        for rep in json.loads(Path(args.from_json).read_text()):
+        rows = json.loads(Path(args.from_json).read_text())
+        for rep in rows:
             print(table_row(rep, ref[rep["model"]]))
+        print_stage_table(rows)
         return
     models = args.models.split(",") if args.models else sorted(ref)
     rows = []
@@ -108,6 +149,7 @@ def main(argv=None):
         rep = run_one(model, args.stage, extra)
         rows.append(rep)
         print(table_row(rep, ref[model]), flush=True)
+    print_stage_table(rows)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))
 
