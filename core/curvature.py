@@ -72,6 +72,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .surface import triangle_arrays
+
 __all__ = [
     "EdgeTopology",
     "edge_topology",
@@ -119,16 +121,6 @@ class EdgeTopology:
     edge_count: np.ndarray
 
 
-def _as_arrays(vertices, triangles):
-    v = np.ascontiguousarray(vertices, dtype=np.float64)
-    t = np.ascontiguousarray(triangles, dtype=np.int64)
-    if v.ndim != 2 or v.shape[1] != 3:
-        raise ValueError("vertices must have shape (n, 3)")
-    if t.ndim != 2 or t.shape[1] != 3:
-        raise ValueError("triangles must have shape (m, 3)")
-    return v, t
-
-
 def edge_topology(triangles) -> EdgeTopology:
     """Unique edges of ``triangles`` (m, 3) with their incident faces (see EdgeTopology)."""
     t = np.ascontiguousarray(triangles, dtype=np.int64)
@@ -173,7 +165,7 @@ def face_normals(vertices, triangles):
 
     Degenerate faces get a zero normal and zero area.
     """
-    v, t = _as_arrays(vertices, triangles)
+    v, t = triangle_arrays(vertices, triangles)
     c = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
     two_area = np.linalg.norm(c, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -199,7 +191,7 @@ def vertex_normals(vertices, triangles):
     Angle weights are insensitive to how a smooth surface is triangulated and, unlike area
     or Max weights, are not dominated by slivers. Unused vertices get a zero normal.
     """
-    v, t = _as_arrays(vertices, triangles)
+    v, t = triangle_arrays(vertices, triangles)
     fn, _ = face_normals(v, t)
     ang = _corner_angles(v, t)
     acc = np.zeros_like(v)
@@ -227,7 +219,7 @@ def bending_angle_sum(vertices, triangles):
     once per face pair, like the reference's all-pairs loop. Depends on the tessellation:
     kept for comparison only, use :func:`triangle_curvature` for refinement.
     """
-    v, t = _as_arrays(vertices, triangles)
+    v, t = triangle_arrays(vertices, triangles)
     topo = edge_topology(t)
     n = v.shape[0]
     fa, fb = [], []
@@ -290,7 +282,7 @@ def edge_dihedral_angles(vertices, triangles, *, signed: bool = False, topology=
     0 for coplanar faces. With ``signed=True`` the angle is positive at convex edges and
     negative at concave ones (for outward normals). Edges with fewer than two faces get 0.
     """
-    v, t = _as_arrays(vertices, triangles)
+    v, t = triangle_arrays(vertices, triangles)
     topo = edge_topology(t) if topology is None else topology
     fn, _ = face_normals(v, t)
     fa, fb = topo.edge_faces[:, 0], topo.edge_faces[:, 1]
@@ -320,7 +312,7 @@ def edge_normal_curvature(vertices, triangles, *, topology=None):
     of maximum curvature reports less. See :func:`triangle_curvature` for the measure used
     for refinement.
     """
-    v, t = _as_arrays(vertices, triangles)
+    v, t = triangle_arrays(vertices, triangles)
     topo = edge_topology(t) if topology is None else topology
     theta = edge_dihedral_angles(v, t, topology=topo)
     _, area = face_normals(v, t)
@@ -448,7 +440,7 @@ def vertex_curvatures(vertices, triangles):
     sphere of radius R. Method: Rusinkiewicz (2004) tensor fit, see the module docstring.
     Unused vertices get 0.
     """
-    v, t = _as_arrays(vertices, triangles)
+    v, t = triangle_arrays(vertices, triangles)
     fn, area = face_normals(v, t)
     vn = vertex_normals(v, t)
     # dn/ds of the outward normal is +II for convex surfaces with this sign convention
@@ -467,7 +459,7 @@ def mean_gaussian_curvature(vertices, triangles):
     (k1 + k2) / 2, i.e. 1/R on a sphere. K = (2 pi - sum of incident corner angles) / A_v
     [1/length^2] (angle defect), 1/R^2 on a sphere.
     """
-    v, t = _as_arrays(vertices, triangles)
+    v, t = triangle_arrays(vertices, triangles)
     n = v.shape[0]
     topo = edge_topology(t)
     theta = edge_dihedral_angles(v, t, signed=True, topology=topo)
@@ -506,7 +498,7 @@ def vertex_curvature(vertices, triangles, *, smooth: int = 1, cap: bool = True):
     against slivers and folds), then averaged ``smooth`` times over the 1-ring (vertex and
     neighbours, equal weights; guards against isolated noise spikes).
     """
-    v, t = _as_arrays(vertices, triangles)
+    v, t = triangle_arrays(vertices, triangles)
     n = v.shape[0]
     k1, k2 = vertex_curvatures(v, t)
     kap = np.maximum(np.abs(k1), np.abs(k2))
@@ -535,7 +527,7 @@ def triangle_curvature(vertices, triangles, *, smooth: int = 1, cap: bool = True
     refine a surface cell of size h while ``h * kappa > alpha`` with one global alpha
     (radians of normal turn per cell). Finite and non-negative for any input.
     """
-    v, t = _as_arrays(vertices, triangles)
+    v, t = triangle_arrays(vertices, triangles)
     kv = vertex_curvature(v, t, smooth=smooth, cap=cap)
     return kv[t].max(axis=1)
 
@@ -548,7 +540,7 @@ def curvature_report(vertices, triangles) -> dict:
     (1/length), ``gauss_total`` (sum of angle defects / 2 pi = Euler characteristic),
     ``bending_max`` (rad^2).
     """
-    v, t = _as_arrays(vertices, triangles)
+    v, t = triangle_arrays(vertices, triangles)
     kt = triangle_curvature(v, t)
     H, K = mean_gaussian_curvature(v, t)
     used = np.zeros(v.shape[0], dtype=bool)

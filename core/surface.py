@@ -43,6 +43,18 @@ def _plural(n, word, plural=None):
 
 
 # ---------------------------------------------------------------------------------------------
+def triangle_arrays(vertices, triangles):
+    """``(vertices, triangles)`` as contiguous float64 (n, 3) and int64 (m, 3) arrays (copies only
+    when needed); ValueError on other shapes. For functions that take raw arrays."""
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    t = np.ascontiguousarray(triangles, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ValueError("vertices must have shape (n, 3)")
+    if t.ndim != 2 or t.shape[1] != 3:
+        raise ValueError("triangles must have shape (m, 3)")
+    return v, t
+
+
 def merge_identical_vertices(points):
     """Merge bitwise-identical rows of a float (N, 3) array (``-0.0`` equals ``0.0``).
 

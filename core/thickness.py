@@ -70,6 +70,7 @@ import numpy as np
 
 from scipy.spatial import cKDTree
 
+from .surface import triangle_arrays
 from .unique import unique
 
 __all__ = [
@@ -120,16 +121,6 @@ class ThicknessRays:
             ok = h >= 0
             np.minimum.at(sym, h[ok], d[ok])
         return sym
-
-
-def _as_arrays(vertices, triangles):
-    v = np.ascontiguousarray(vertices, dtype=np.float64)
-    t = np.ascontiguousarray(triangles, dtype=np.int64)
-    if v.ndim != 2 or v.shape[1] != 3:
-        raise ValueError("vertices must have shape (n, 3)")
-    if t.ndim != 2 or t.shape[1] != 3:
-        raise ValueError("triangles must have shape (m, 3)")
-    return v, t
 
 
 class _TriangleSet:
@@ -338,7 +329,7 @@ def cast_rays(
     the nearest with t < 0 (distance |t|, triangle); ``inf`` / -1 where none. Hits with
     |t| < 1e-9 * bbox diagonal are ignored.
     """
-    v, t = _as_arrays(vertices, triangles)
+    v, t = triangle_arrays(vertices, triangles)
     ts = _TriangleSet(v, t) if _tset is None else _tset
     org = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
     dirs = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
@@ -403,7 +394,7 @@ def thickness_rays(vertices, triangles, max_distance) -> ThicknessRays:
         Longest distance of interest, in length units (typically 2.56x the coarsest
         surface cell size); farther hits are reported as ``inf``.
     """
-    v, t = _as_arrays(vertices, triangles)
+    v, t = triangle_arrays(vertices, triangles)
     ts = _TriangleSet(v, t)
     m = t.shape[0]
     md = float(max_distance)
@@ -480,7 +471,7 @@ def shape_diameter(vertices, triangles, max_distance, *, n_rays: int = 9, cone_d
     sphere of radius R about 1.87 R.
     Wall thickness only (no gaps). About n_rays times the cost of :func:`thickness_rays`.
     """
-    v, t = _as_arrays(vertices, triangles)
+    v, t = triangle_arrays(vertices, triangles)
     ts = _TriangleSet(v, t)
     m = t.shape[0]
     out = np.full(m, np.inf)
