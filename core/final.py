@@ -310,7 +310,7 @@ def _improve_from(best, spent, top_level):
             tried_out.add(name)
             continue
         finally:
-            runner.seconds[name] = round(runner.seconds.get(name, 0.0) + time.perf_counter() - t0, 4)
+            runner.add_seconds(name, time.perf_counter() - t0)
         spent += attempt.optimisation["seconds"]
         tried = attempt
         branch = []
@@ -347,12 +347,11 @@ def _deviation(attempt):
     seconds added to the stage ``deviation`` (the fit rule and the attempts' comparisons
     measure it between the timed stages: bumpy_torus at the authors' count 1.9 s)."""
     if attempt.deviation is None:
-        runner = attempt.context.runner
         t0 = time.perf_counter()
         samples, dists = deviation_samples(attempt.points, attempt.hexes, attempt.context.surface,
                                            attempt.context.dist)
         attempt.deviation = (float(dists.max()) if dists.size else 0.0, samples, dists)
-        runner.seconds["deviation"] = round(runner.seconds.get("deviation", 0.0) + time.perf_counter() - t0, 4)
+        attempt.context.runner.add_seconds("deviation", time.perf_counter() - t0)
     return attempt.deviation
 
 

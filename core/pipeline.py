@@ -58,6 +58,10 @@ class _Runner:
         if self.progress is not None:
             self.progress(stage, float(fraction), message)
 
+    def add_seconds(self, stage, seconds):
+        """Add ``seconds`` (wall) to ``stage``'s total (a stage that runs in several pieces)."""
+        self.seconds[stage] = round(self.seconds.get(stage, 0.0) + seconds, 4)
+
     def timed(self, stage, fn, *args, **kwargs):
         self.step(stage, 0.0, f"{stage}...")
         t0 = time.perf_counter()
