@@ -296,7 +296,7 @@ def test_a_sweep_regions_energy_and_gradient_are_its_hexes_terms_summed_per_node
     e, g = region.energy(X)
     o = opt.o
     eh, gh = energy_terms(component_major(X[region.Hl]), region.href, opt.t_obj, o.untangle_jn,
-                                   opt.log_spread, o.edge_weight, True)
+                          opt.log_spread, o.edge_weight, True)
     full = np.zeros((len(region.nodes), 3))
     np.add.at(full, region.Hl.ravel(), gh.reshape(-1, 3))
     assert np.isclose(e, eh.sum(), rtol=1e-12)
