@@ -24,7 +24,7 @@ from .octree import build_octree
 from .quality import quality_summary, scaled_jacobian
 from .resources import peak_rss_mb
 from .settings import Settings
-from .sizing import surface_cell_size, triangle_target_sizes
+from .sizing import SurfaceSizeFields, surface_cell_size, triangle_target_sizes
 from .unique import unique
 
 
@@ -71,18 +71,20 @@ class _Runner:
         return out
 
 
-def build_frame_and_sizes(surface, settings: Settings):
-    """Octree frame and per-triangle target sizes (grid units) for ``settings``."""
+def build_frame_and_sizes(surface, settings: Settings, fields: SurfaceSizeFields | None = None):
+    """Octree frame and per-triangle target sizes (grid units) for ``settings``; ``fields``
+    reuses the curvature and thickness of earlier calls on the same surface."""
     h = surface_cell_size(surface, settings)
     frame, surface_level = OctreeFrame.around(surface.bbox, h, settings.margin_cells, settings.max_refinement)
-    target = triangle_target_sizes(surface, h, settings) / frame.unit
+    target = triangle_target_sizes(surface, h, settings, fields) / frame.unit
     return frame, surface_level, target
 
 
-def octree_for(surface, settings: Settings, runner: _Runner | None = None):
-    """Build the octree of ``surface`` (stages ``sizing`` and ``octree``)."""
+def octree_for(surface, settings: Settings, runner: _Runner | None = None, fields: SurfaceSizeFields | None = None):
+    """Build the octree of ``surface`` (stages ``sizing`` and ``octree``); ``fields`` as in
+    :func:`build_frame_and_sizes`."""
     runner = runner or _Runner(None, None)
-    frame, surface_level, target = runner.timed("sizing", build_frame_and_sizes, surface, settings)
+    frame, surface_level, target = runner.timed("sizing", build_frame_and_sizes, surface, settings, fields)
     tri_grid = frame.to_grid(surface.vertices)[surface.triangles]
     octree = runner.timed("octree", build_octree, tri_grid, target, frame, surface_level)
     return octree
@@ -193,6 +195,12 @@ def _repaired(surface, settings: Settings):
     return fixed, summary
 
 
+#: the density search's thickness range, in multiples of the first cell size's (see
+#: :class:`.sizing.SurfaceSizeFields`): at the authors' counts the shared models' searches end
+#: at 0.42-1.61x their first cell size, so one ray cast serves each of them.
+THICKNESS_REACH = 2.0
+
+
 def _search_density(surface, settings: Settings, runner: _Runner):
     """Find the cell size for ``settings.target_hexes``; returns ``(probe, settings)``."""
     from .density import search_cell_size
@@ -201,8 +209,10 @@ def _search_density(surface, settings: Settings, runner: _Runner):
     t0 = time.perf_counter()
     index = TriangleSurfaceDistance(surface.vertices, surface.triangles)
     h0 = surface_cell_size(surface, settings.with_(target_hexes=None))
+    fields = SurfaceSizeFields(surface, reach=THICKNESS_REACH)
     best, history = search_cell_size(
-        surface, settings, index, lambda s, st: octree_for(s, st), h0, step=lambda f, m: runner.step("density", f, m)
+        surface, settings, index, lambda s, st: octree_for(s, st, fields=fields), h0,
+        step=lambda f, m: runner.step("density", f, m),
     )
     runner.seconds["density_search"] = round(time.perf_counter() - t0, 4)
     runner.extra["density_search"] = history
