@@ -31,10 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .clearing import keep_mask, keep_sdf
+from .clearing import clearing_distances, keep_mask
 from .dual import build_dual
 from .topology import boundary_quads
-from .unique import unique
 
 TOLERANCE_ABOVE = 0.05
 TOLERANCE_BELOW = 0.10
@@ -59,37 +58,6 @@ class DensityProbe:
                 self.distance[todo] = dist.signed_distance(self.points[todo])
             self.exact = None
         return self
-
-
-def clearing_distances(dist, points, hexes, bbox, rule):
-    """``(d, exact)``: signed distances (input units, positive inside) at ``points`` that give
-    the clearing rule's exact decision, computed exactly only where it depends on them.
-
-    A point strictly outside the surface's bounding box ``bbox`` (2, 3) is outside the material,
-    and its distance to the box bounds its distance to the surface: it gets ``-(distance to the
-    box)`` (>= the true, more negative value) unless a hex would pass the signed-distance rule
-    with those bounds, whose outside corners then get their exact values. The vertex rule needs
-    only the sign there. So :func:`.clearing.keep_mask` gives the same hexes as with exact
-    distances everywhere (checked on the 14 shared models at two cell sizes, all three rules).
-    14-84% of a probe's dual points lie outside the box there (the octree is a cube around the
-    surface plus a margin; the flat eight 77-84%): their exact distances took 0.26-0.69 s per
-    probe (bumpy_torus, teaport, bunny, rocker, glass2).
-    """
-    lo, hi = np.asarray(bbox[0], dtype=np.float64), np.asarray(bbox[1], dtype=np.float64)
-    gap = np.maximum(np.maximum(lo - points, points - hi), 0.0)
-    outside = (gap > 0).any(axis=1)
-    d = np.empty(len(points))
-    d[~outside] = dist.signed_distance(points[~outside])
-    d[outside] = -np.sqrt((gap[outside] ** 2).sum(axis=1))
-    exact = ~outside
-    if rule in ("sdf", "both") and outside.any():
-        maybe = keep_sdf(d, hexes) & outside[hexes].any(axis=1)
-        corners = hexes[maybe].ravel()
-        need = unique(corners[outside[corners]])
-        if need.size:
-            d[need] = dist.signed_distance(points[need])
-            exact[need] = True
-    return d, exact
 
 
 def probe(surface, settings, cell_size, dist, octree_for):

@@ -1,6 +1,8 @@
 """The final stage: from the dual mesh to the fitted, optimised all-hex mesh.
 
-1. exact signed distance at every dual vertex (material convention, positive inside);
+1. signed distance at every dual vertex (material convention, positive inside), exact wherever
+   the clearing depends on it (:func:`.clearing.clearing_distances`: outside the surface's
+   bounding box a bound decides it);
 2. clearing (:mod:`.clearing`) -> core mesh;
 3. per solid, only the largest connected core component is kept (a detached chunk would get a
    buffer layer of its own that overlaps the main one); a solid without a core is reported;
@@ -65,7 +67,7 @@ import numpy as np
 
 from .buffer import add_buffer_layer
 from .cellkeys import sorted_contains
-from .clearing import keep_mask
+from .clearing import clearing_distances, exact_where_needed, keep_mask
 from .distance import TriangleSurfaceDistance
 from .dual import Q_PER_GRID, build_dual
 from .errors import SurfaceError
@@ -161,12 +163,16 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
     previous step (the density search) already computed them.
     """
     dist = index or runner.timed("distance_index", TriangleSurfaceDistance, surface.vertices, surface.triangles)
-    d = distance if distance is not None else runner.timed("signed_distance", dist.signed_distance, points)
+    if distance is not None:
+        d, exact = distance, None
+    else:
+        d, exact = runner.timed("signed_distance", clearing_distances, dist, points, hexes, surface.bbox,
+                                settings.clearing)
     kind = cell_data["kind"]
     cleared = runner.timed("clearing", keep_mask, settings.clearing, d, points, hexes, settings.clearance)
     tri_shell, shell_solid = solid_of_shell(surface.vertices, surface.triangles)
     context = _Context(surface, octree, _grid_q(octree, points), points, hexes, kind, d, dist, tri_shell,
-                       shell_solid, settings, runner)
+                       shell_solid, settings, runner, exact)
     best = _mesh_from_core(context, cleared, settings.time_budget, runner.timed, "optimise", hand_over=MAX_REFINEMENTS > 0)
     best, attempts = _improve(best, best.optimisation["seconds"])
     final_report = {
@@ -389,12 +395,17 @@ def _refined_context(c, leaves, timed):
     old = match_points(c.points_q, dual.points_q)
     d = np.empty(len(points))
     d[old >= 0] = c.d[old[old >= 0]]
+    exact = np.ones(len(points), dtype=bool)
+    if c.exact is not None:
+        exact[old >= 0] = c.exact[old[old >= 0]]
     fresh = np.flatnonzero(old < 0)
     if fresh.size:
         d[fresh] = timed("signed_distance", c.dist.signed_distance, points[fresh])
+    # the new hexes may keep points whose distance is only a bound (outside the bounding box)
+    timed("signed_distance", exact_where_needed, c.dist, points, dual.hexes, d, exact, c.settings.clearing)
     cleared = timed("clearing", keep_mask, c.settings.clearing, d, points, dual.hexes, c.settings.clearance)
     context = replace(c, octree=octree, points_q=dual.points_q, points=points, hexes=dual.hexes,
-                      kind=dual.kind, d=d)
+                      kind=dual.kind, d=d, exact=None if exact.all() else exact)
     return context, cleared
 
 
@@ -454,6 +465,9 @@ class _Context:
     shell_solid: np.ndarray
     settings: object
     runner: object
+    #: (V,) bool: ``d`` exact there, elsewhere a bound outside the bounding box that decides the
+    #: clearing all the same (:func:`.clearing.clearing_distances`); None: exact everywhere
+    exact: np.ndarray | None = None
 
     @property
     def n_solids(self) -> int:

@@ -4,8 +4,7 @@ chosen probe's are exact everywhere."""
 import numpy as np
 import pytest
 
-from core.clearing import CLEARING_RULES, keep_mask
-from core.density import clearing_distances
+from core.clearing import CLEARING_RULES, clearing_distances, keep_mask
 from core.distance import TriangleSurfaceDistance
 from core.dual import build_dual
 from core.pipeline import _Runner, _search_density, octree_for
