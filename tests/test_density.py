@@ -76,3 +76,38 @@ def test_the_chosen_probe_has_every_distance_exact():
     assert len(runner.extra["density_search"]) >= 2 and best.exact is None
     exact_d = runner.extra["_index"].signed_distance(best.points)
     np.testing.assert_array_equal(best.distance, exact_d)
+
+
+def test_a_refinement_clears_its_new_hexes_as_with_exact_distances():
+    """The final stage's refinements copy the old dual points' distances, bounds included,
+    compute the new points' and resolve the new hexes (:func:`core.clearing.exact_where_needed`):
+    the clearing of the refined dual mesh is the one exact distances give, and every corner of
+    a kept hex has its exact distance. Split here: the leaves next to the bounding box. (No new
+    hex here would pass the rule only with a bound, a rare case: torus splits at resolutions
+    8-20 had none; the straddling hex above covers it. What this catches is a bound taken for
+    an exact distance, e.g. the copied flags lost.)"""
+    from core.final import _Context, _grid_q, _refined_context
+
+    v, t = uv_torus(1.0, 0.35, 48, 24)
+    surface = Surface.from_arrays(v, t)
+    settings = Settings(resolution=12)
+    octree = octree_for(surface, settings)
+    dual = build_dual(octree)
+    points = octree.frame.to_input(dual.points_grid)
+    dist = TriangleSurfaceDistance(v, t)
+    d, exact = clearing_distances(dist, points, dual.hexes, surface.bbox, settings.clearing)
+    context = _Context(surface, octree, _grid_q(octree, points), points, dual.hexes, dual.kind, d, dist,
+                       None, None, settings, None, exact)
+    size = octree.leaf_size() * octree.frame.unit
+    centre = octree.frame.to_input(octree.leaf_min_corners()) + 0.5 * size[:, None]
+    gap = np.maximum(np.maximum(surface.bbox[0] - centre, centre - surface.bbox[1]), 0).max(axis=1)
+    leaves = np.flatnonzero((gap < 1.5 * size) & (np.abs(centre[:, 2]) > 0.2))
+    assert leaves.size > 20
+
+    refined, cleared = _refined_context(context, leaves, lambda stage, fn, *a, **k: fn(*a, **k))
+    assert refined.octree.n_leaves > octree.n_leaves
+    exact_d = dist.signed_distance(refined.points)
+    np.testing.assert_array_equal(cleared, keep_mask(settings.clearing, exact_d, refined.points, refined.hexes))
+    exact_new = np.ones(len(exact_d), bool) if refined.exact is None else refined.exact
+    np.testing.assert_array_equal(refined.d[exact_new], exact_d[exact_new])
+    assert exact_new[refined.hexes[cleared]].all()
