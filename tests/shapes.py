@@ -5,6 +5,16 @@ from pathlib import Path
 import numpy as np
 
 
+def concat(*meshes):
+    """One ``(vertices, triangles)`` of several meshes (their indices offset)."""
+    vs, ts, off = [], [], 0
+    for v, t in meshes:
+        vs.append(v)
+        ts.append(t + off)
+        off += len(v)
+    return np.concatenate(vs), np.concatenate(ts)
+
+
 def _merge(v, t, tol=1e-9):
     key = np.round(v / tol).astype(np.int64)
     _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)

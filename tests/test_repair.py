@@ -13,6 +13,7 @@ from core.repair import REL_TOL, repair, repaired_surface, thin_regions, validat
 from core.samples import box, icosphere, nested_spheres, two_spheres
 from core.self_intersection import find_self_intersections
 from core.surface import Surface
+from shapes import concat
 
 # box(): 8 vertices, 12 triangles; rows 0, 1 are the face x = -0.5 (vertices 0..3), and the
 # edge (6, 7) runs along z at x = y = 0.5.
@@ -23,15 +24,6 @@ def merged(v, t):
     """Merge identical vertices (as the readers do), so that touching parts share indices."""
     s = Surface.from_arrays(v, t)
     return s.vertices.copy(), s.triangles.copy()
-
-
-def join(*parts):
-    vs, ts, off = [], [], 0
-    for v, t in parts:
-        vs.append(v)
-        ts.append(t + off)
-        off += len(v)
-    return np.concatenate(vs), np.concatenate(ts)
 
 
 def canonical(v, t):
@@ -79,7 +71,7 @@ def test_valid_cube_has_no_findings_and_is_unchanged():
 
 
 def test_report_is_json_safe_and_summary_has_one_line_per_finding():
-    v, t = join((CUBE_V, CUBE_T[:, ::-1]), box(center=(3, 0, 0)))
+    v, t = concat((CUBE_V, CUBE_T[:, ::-1]), box(center=(3, 0, 0)))
     t = np.concatenate([t, t[:2], [[0, 0, 1]]])
     _, _, rep = repair(v, t, name="two.stl")
     d = json.loads(json.dumps(rep.to_dict()))
@@ -236,7 +228,7 @@ def test_fin_pair_dropped():
 
 
 def test_cubes_glued_face_to_face_lose_the_internal_wall():
-    v, t = merged(*join((CUBE_V, CUBE_T), box(center=(1, 0, 0))))
+    v, t = merged(*concat((CUBE_V, CUBE_T), box(center=(1, 0, 0))))
     v2, t2, rep = repair(v, t)
     assert kinds(rep) == [("fin_triangles", "dropped")]
     assert rep.findings[0].count == 4
@@ -281,7 +273,7 @@ def test_three_edge_hole_closed_with_one_triangle_and_large_holes_left_open():
 
 
 def test_several_holes_counted():
-    v, t = join((CUBE_V, CUBE_T[2:]), (CUBE_V + 3, CUBE_T[[0, 1, 2, 3, 4, 5, 8, 9, 10, 11]]))
+    v, t = concat((CUBE_V, CUBE_T[2:]), (CUBE_V + 3, CUBE_T[[0, 1, 2, 3, 4, 5, 8, 9, 10, 11]]))
     err = refusal(v, t)
     assert "2 holes with 8 boundary edges (4, 4 edges)" in str(err)
     assert err.report.refused[0].count == 2
@@ -292,7 +284,7 @@ def test_several_holes_counted():
 
 
 def two_cubes_sharing_an_edge():
-    return merged(*join((CUBE_V, CUBE_T), box(center=(1, 1, 0))))
+    return merged(*concat((CUBE_V, CUBE_T), box(center=(1, 1, 0))))
 
 
 def test_nonmanifold_edge_split_into_two_cubes():
@@ -339,7 +331,7 @@ def test_nonmanifold_edge_with_three_triangles_refused():
 
 
 def test_nonmanifold_vertex_split():
-    v, t = merged(*join((CUBE_V, CUBE_T), box(center=(1, 1, 1))))
+    v, t = merged(*concat((CUBE_V, CUBE_T), box(center=(1, 1, 1))))
     assert len(v) == 15
     v2, t2, rep = repair(v, t)
     assert kinds(rep) == [("nonmanifold_vertices", "fixed"), ("shells", "noted")]
@@ -352,7 +344,7 @@ def test_nonmanifold_vertex_split():
 
 def test_split_surfaces_stay_valid_when_given_again():
     # the split copies are identical coordinates on purpose: re-validating must not flag them
-    for v, t in (two_cubes_sharing_an_edge(), merged(*join((CUBE_V, CUBE_T), box(center=(1, 1, 1))))):
+    for v, t in (two_cubes_sharing_an_edge(), merged(*concat((CUBE_V, CUBE_T), box(center=(1, 1, 1))))):
         v2, t2, _ = repair(v, t)
         r = validate(v2, t2)
         assert r.ok and kinds(r) == [("shells", "noted")]
@@ -438,7 +430,7 @@ def test_nested_spheres_inner_shell_given_outward_is_flipped_inward():
 
 def test_ball_inside_a_cavity_is_a_solid_again():
     # sphere in a hollow shell, every shell given outward: depth 0 and 2 outward, depth 1 inward
-    v, t = join(icosphere(3.0, 1), icosphere(2.0, 1), icosphere(1.0, 1))
+    v, t = concat(icosphere(3.0, 1), icosphere(2.0, 1), icosphere(1.0, 1))
     v2, t2, rep = repair(v, t)
     assert (rep.n_shells, rep.n_solids, rep.n_cavities) == (3, 2, 1)
     s = assert_valid(v2, t2)
@@ -469,7 +461,7 @@ def test_zero_volume_shell_refused():
 
 
 def test_overlapping_cubes_refused_with_location():
-    v, t = join((CUBE_V, CUBE_T), box(center=(0.5, 0.5, 0.5)))
+    v, t = concat((CUBE_V, CUBE_T), box(center=(0.5, 0.5, 0.5)))
     err = refusal(v, t)
     msg = str(err)
     assert "surface self-intersects: 18 intersecting triangle pairs, e.g. triangles 2 and 16 at (0.5, 0, 0)" in msg
@@ -512,7 +504,7 @@ def test_pushed_in_vertex_self_intersection_refused():
 
 
 def test_every_refusal_is_listed():
-    v, t = join((CUBE_V, CUBE_T[2:]), box(center=(5.5, 0.5, 0.5)), box(center=(6, 1, 1)))
+    v, t = concat((CUBE_V, CUBE_T[2:]), box(center=(5.5, 0.5, 0.5)), box(center=(6, 1, 1)))
     err = refusal(v, t)
     assert [f.kind for f in err.report.refused] == ["holes", "self_intersections"]
     assert "surface is open" in str(err) and "; surface self-intersects" in str(err)
@@ -539,7 +531,7 @@ def _cases():
         "edge": ({}, *two_cubes_sharing_an_edge()),
         "duplicates": ({}, dup_v, dup_t),
         "degenerate": ({}, vb, np.concatenate([tb, [[0, 1, 2]], tb[:1, ::-1]])),
-        "overlap": ({}, *join((CUBE_V, CUBE_T), box(center=(0.5, 0.5, 0.5)))),
+        "overlap": ({}, *concat((CUBE_V, CUBE_T), box(center=(0.5, 0.5, 0.5)))),
     }
 
 
@@ -611,7 +603,7 @@ def test_repaired_surface_meshes():
     from core.pipeline import generate
     from core.settings import Settings
 
-    v, t = merged(*join((CUBE_V, CUBE_T[:, ::-1]), box(center=(1, 1, 1))))
+    v, t = merged(*concat((CUBE_V, CUBE_T[:, ::-1]), box(center=(1, 1, 1))))
     s, _ = repaired_surface(v, t)
     res = generate(s, Settings(stage="octree", cell_size=0.25))
     assert res.report["n_hexes"] > 0

@@ -10,16 +10,7 @@ from core.settings import Settings
 from core.sizing import SurfaceSizeFields, triangle_target_sizes
 from core.surface import Surface
 
-from shapes import box, icosphere
-
-
-def _concat(*meshes):
-    vs, ts, off = [], [], 0
-    for v, t in meshes:
-        vs.append(v)
-        ts.append(t + off)
-        off += len(v)
-    return np.concatenate(vs), np.concatenate(ts)
+from shapes import box, concat, icosphere
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +27,7 @@ def shell_and_plates():
     inner = (inner[0], inner[1][:, ::-1])  # the cavity's boundary faces into it
     plate = box([1.5, -0.5, -0.5], [2.5, 0.5, -0.4], 6)
     lid = box([1.7, -0.3, -0.37], [2.3, 0.3, 0.6], 2)
-    return _concat(outer, inner, plate, lid)
+    return concat(outer, inner, plate, lid)
 
 
 @pytest.mark.parametrize("fraction", [0.02, 0.1, 0.35, 0.6, 0.999, 1.0])
@@ -49,23 +40,29 @@ def test_thickness_for_a_shorter_range_is_exactly_a_fresh_cast_at_that_range(she
     np.testing.assert_array_equal(fields.thickness(r), thickness.triangle_thickness(v, t, max_distance=r))
 
 
-def test_rays_are_cast_once_for_ranges_within_reach(shell_and_plates, monkeypatch):
-    v, t = shell_and_plates
-    casts = []
+@pytest.fixture
+def casts(monkeypatch):
+    """The ``max_distance`` of every thickness ray cast made while the test runs."""
+    made = []
     original = thickness.triangle_thickness
 
     def counted(*args, **kwargs):
-        casts.append(kwargs["max_distance"])
+        made.append(kwargs["max_distance"])
         return original(*args, **kwargs)
 
     monkeypatch.setattr(thickness, "triangle_thickness", counted)
+    return made
+
+
+def test_rays_are_cast_once_for_ranges_within_reach(shell_and_plates, casts):
+    v, t = shell_and_plates
     fields = SurfaceSizeFields(Surface.from_arrays(v, t), reach=2.0)
     for r in (0.4, 0.6, 0.79, 0.1, 0.8):
         fields.thickness(r)
     assert casts == [0.8]
     fields.thickness(0.81)
     assert casts == [0.8, 1.62]
-    np.testing.assert_array_equal(fields.thickness(0.81), original(v, t, max_distance=0.81))
+    np.testing.assert_array_equal(fields.thickness(0.81), thickness.triangle_thickness(v, t, max_distance=0.81))
     with pytest.raises(ValueError, match="reach"):
         SurfaceSizeFields(Surface.from_arrays(v, t), reach=0.5)
 
@@ -79,18 +76,10 @@ def test_target_sizes_with_shared_fields_equal_fresh_ones(torus):
         )
 
 
-def test_the_density_search_casts_its_rays_once(torus, monkeypatch):
+def test_the_density_search_casts_its_rays_once(torus, casts):
     """Three cell sizes tried for 3,000 hexes on the torus (0.0675, 0.117, 0.104: coarser than
     the first, within THICKNESS_REACH of it): one ray cast, where each probe used to cast its
     own; the mesh is the one a direct run at the chosen cell size gives."""
-    casts = []
-    original = thickness.triangle_thickness
-
-    def counted(*args, **kwargs):
-        casts.append(kwargs["max_distance"])
-        return original(*args, **kwargs)
-
-    monkeypatch.setattr(thickness, "triangle_thickness", counted)
     r = generate(torus, Settings(stage="dual", target_hexes=3000))
     history = r.report["density_search"]
     sizes = [e["cell_size"] for e in history]

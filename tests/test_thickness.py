@@ -14,7 +14,7 @@ from core.thickness import (
 )
 
 from conftest import shared_surface_paths
-from shapes import _merge, box, icosphere, read_raw, torus  # noqa: F401
+from shapes import _merge, box, concat, icosphere, read_raw, torus  # noqa: F401
 
 # ------------------------------------------------------------------------------------------
 # Small local surface builders (closed, outward oriented)
@@ -29,13 +29,6 @@ from shapes import _merge, box, icosphere, read_raw, torus  # noqa: F401
 
 
 
-def concat(*meshes):
-    vs, ts, off = [], [], 0
-    for v, t in meshes:
-        vs.append(v)
-        ts.append(t + off)
-        off += len(v)
-    return np.concatenate(vs), np.concatenate(ts)
 
 
 
