@@ -57,7 +57,6 @@ class DensityProbe:
             if todo.size:
                 self.distance[todo] = dist.signed_distance(self.points[todo])
             self.exact = None
-        return self
 
 
 def probe(surface, settings, cell_size, dist, octree_for):
@@ -105,6 +104,6 @@ def search_cell_size(surface, settings, dist, octree_for, initial_cell_size, ste
         prev = pr
         ratio = max(pr.estimate, 1) / target
         h = h * ratio ** (1.0 / p_exp)
-    if best is not None and dist is not None:
+    if best is not None:
         best.complete(dist)
     return best, history
