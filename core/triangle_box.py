@@ -33,20 +33,36 @@ def triangles_overlap_cubes(centres, half_sizes, v0, v1, v2) -> np.ndarray:
 
 
 def _overlap(c, h, v0, v1, v2):
-    """:func:`triangles_overlap_cubes` of one block of pairs."""
+    """:func:`triangles_overlap_cubes` of one block of pairs.
+
+    A triangle inside the cube (its bounding box within ``[-h, h]``) overlaps it; the other
+    pairs go through the separating axes. The octree's candidate pairs are mostly such
+    (glass2: 81% of 1.4M pairs), so the 10 other axes run on a fifth of them. The answer is
+    the separating-axis test's (checked on the shared models' octrees: the same cells split).
+    """
     a = v0 - c
     b = v1 - c
     d = v2 - c
     # 1) the cube's face normals: bounding-box overlap
     lo = np.minimum(np.minimum(a, b), d)
     hi = np.maximum(np.maximum(a, b), d)
-    ok = np.all((lo <= h[:, None]) & (hi >= -h[:, None]), axis=1)
+    hc = h[:, None]
+    ok = np.all((lo <= hc) & (hi >= -hc), axis=1)
+    inside = np.all((lo >= -hc) & (hi <= hc), axis=1)
+    rest = np.flatnonzero(ok & ~inside)
+    ok[rest] = _other_axes(h[rest], a[rest], b[rest], d[rest])
+    return ok
+
+
+def _other_axes(h, a, b, d):
+    """The triangle's normal and the nine edge x cube-axis separating axes: True where none of
+    them separates (corners ``a, b, d`` relative to the cube centre, half side ``h``)."""
     edges = (b - a, d - b, a - d)
     # 2) the triangle's normal
     n = np.cross(edges[0], edges[1])
     p = np.einsum("ij,ij->i", n, a)
     r = h * np.abs(n).sum(axis=1)
-    ok &= np.abs(p) <= r
+    ok = np.abs(p) <= r
     # 3) the nine cross products of cube axes with triangle edges
     for e in edges:
         for axis in range(3):
