@@ -48,13 +48,13 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from scipy.optimize import linprog
 from scipy.sparse import bmat, csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from . import quality as _quality
 from . import workclock as _wc
 from .errors import CancelledError
+from .lp import solve_ipm
 from .topology import csr_pairs, gather_rows
 from .unique import unique
 
@@ -369,14 +369,13 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         c = np.zeros(n_cols)
         c[n_x:] = -1.0
         # interior point: HiGHS' dual simplex was seen cycling on these degenerate LPs
-        res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs-ipm",
-                      options={"maxiter": LP_MAX_ITERATIONS, "time_limit": LP_TIME_LIMIT})
-        _wc.charged("lp", A.nnz * max(int(getattr(res, "nit", 0) or 0), 1), time.perf_counter() - t_lp)
-        if res.status != 0 or res.x is None:
+        x, nit = solve_ipm(c, A, b, bounds, LP_MAX_ITERATIONS, LP_TIME_LIMIT)
+        _wc.charged("lp", A.nnz * max(nit, 1), time.perf_counter() - t_lp)
+        if x is None:
             report["lp_failures"] += 1
             node_radius[nodes] *= SHRINK
             continue
-        y = res.x[:n_x]
+        y = x[:n_x]
         dx = np.zeros((len(nodes), 3))
         for d in range(3):
             has = n_var > d

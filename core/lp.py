@@ -1,0 +1,129 @@
+"""The max-min polish's linear programs: HiGHS' interior point without linprog's dual post-processing.
+
+``scipy.optimize.linprog(method="highs-ipm")`` builds the HiGHS model, runs it, and then turns
+the dual solution into bound marginals with a Python loop over the columns (scipy 1.15-1.17,
+``_highspy/_highs_wrapper.py``): 10% of the LP time of the polish (bumpy_torus at the authors'
+count 3.1 of 30.4 s, the bunny at default density 3.5 of 24.2 s), for values the polish never
+reads. :func:`solve_ipm` gives HiGHS the same model (scipy's own input parsing, the same
+sparse conversion, the same infinities) and the same options as linprog does, reads only the
+primal solution and applies linprog's status rules (HiGHS' model status, then scipy's
+feasibility check ``_check_result`` with its default tolerance), so it returns linprog's
+solution bit for bit (``tests/test_lp.py`` compares the arrays HiGHS receives and the
+results). Where scipy's HiGHS bindings are not the ones this was written against (scipy's
+private modules move between releases), it calls linprog itself.
+
+Problem form (the polish's): minimise ``c @ x`` subject to ``A_ub @ x <= b_ub`` and
+``bounds[:, 0] <= x <= bounds[:, 1]``; ``A_ub`` a scipy sparse matrix, ``bounds`` (n, 2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linprog
+
+try:  # scipy's own HiGHS bindings and input parsing (private: checked, else linprog)
+    from scipy.optimize._highspy import _core as _highs
+    from scipy.optimize._linprog_util import _LPProblem, _check_result, _parse_linprog
+    from scipy.sparse import issparse, vstack
+
+    _DIRECT = all(hasattr(_highs, name) for name in (
+        "_Highs", "HighsLp", "HighsOptions", "MatrixFormat", "HighsModelStatus", "HighsStatus", "kHighsInf",
+        "simplex_constants"))
+except ImportError:  # pragma: no cover - depends on the scipy release
+    _DIRECT = False
+
+try:
+    from scipy.sparse import csc_array as _csc
+except ImportError:  # pragma: no cover - scipy < 1.8
+    from scipy.sparse import csc_matrix as _csc
+
+#: linprog's default feasibility tolerance (``options["tol"]``), from which ``_check_result``
+#: derives its own
+_LINPROG_TOL = 1e-9
+
+
+def solve_ipm(c, A_ub, b_ub, bounds, maxiter, time_limit):
+    """``(x, nit)``: linprog's ``res.x`` (None unless its ``status`` is 0) and ``res.nit`` for
+    ``linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs-ipm",
+    options={"maxiter": maxiter, "time_limit": time_limit})``."""
+    if not _DIRECT:
+        res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs-ipm",
+                      options={"maxiter": maxiter, "time_limit": time_limit})
+        return (res.x if res.status == 0 else None), int(getattr(res, "nit", 0) or 0)
+    model = highs_model(c, A_ub, b_ub, bounds)
+    return _run(model, maxiter, time_limit)
+
+
+def highs_model(c, A_ub, b_ub, bounds):
+    """The arrays linprog hands to HiGHS: ``dict(c, indptr, indices, data, lhs, rhs, lb, ub)``
+    (a column-wise matrix, HiGHS' infinity for the missing sides) plus the parsed ``bounds``
+    (n, 2) that its feasibility check uses."""
+    lp = _LPProblem(c, A_ub, b_ub, None, None, bounds, None, None)
+    lp, _ = _parse_linprog(lp, {}, "highs-ipm")
+    c, A_ub, b_ub, A_eq, b_eq, bounds, _, _ = lp
+    lb, ub = bounds.T.copy()
+    with np.errstate(invalid="ignore"):
+        lhs_ub = -np.ones_like(b_ub) * np.inf
+    lhs = np.concatenate((lhs_ub, b_eq))
+    rhs = np.concatenate((b_ub, b_eq))
+    A = vstack((A_ub, A_eq)) if issparse(A_ub) or issparse(A_eq) else np.vstack((A_ub, A_eq))
+    A = _csc(A)
+    for x in (rhs, lhs, lb, ub):
+        infs = np.isinf(x)
+        with np.errstate(invalid="ignore"):
+            x[infs] = np.sign(x[infs]) * _highs.kHighsInf
+    return {"c": c, "indptr": A.indptr, "indices": A.indices, "data": A.data, "lhs": lhs, "rhs": rhs,
+            "lb": lb, "ub": ub, "bounds": bounds, "n_ub": len(b_ub)}
+
+
+def highs_options(maxiter, time_limit):
+    """The HiGHS options linprog sets for ``method="highs-ipm"`` with ``maxiter`` and
+    ``time_limit`` (the others at their defaults, as linprog leaves them)."""
+    options = _highs.HighsOptions()
+    options.presolve = "on"
+    options.solver = "ipm"
+    options.time_limit = float(time_limit)
+    options.highs_debug_level = 0  # kHighsDebugLevelNone
+    options.log_to_console = False
+    options.output_flag = False
+    options.simplex_strategy = int(_highs.simplex_constants.SimplexStrategy.kSimplexStrategyDual)
+    options.ipm_iteration_limit = int(maxiter)
+    options.simplex_iteration_limit = int(maxiter)
+    return options
+
+
+def _run(model, maxiter, time_limit):
+    n_col, n_row = model["c"].size, model["rhs"].size
+    lp = _highs.HighsLp()
+    lp.num_col_ = n_col
+    lp.num_row_ = n_row
+    lp.a_matrix_.num_col_ = n_col
+    lp.a_matrix_.num_row_ = n_row
+    lp.a_matrix_.format_ = _highs.MatrixFormat.kColwise
+    # lists: the bindings convert a list to a C++ vector in half the time of a numpy array
+    # (element by element through numpy scalars); the same numbers either way
+    lp.col_cost_ = model["c"].tolist()
+    lp.col_lower_ = model["lb"].tolist()
+    lp.col_upper_ = model["ub"].tolist()
+    lp.row_lower_ = model["lhs"].tolist()
+    lp.row_upper_ = model["rhs"].tolist()
+    lp.a_matrix_.start_ = model["indptr"].tolist()
+    lp.a_matrix_.index_ = model["indices"].tolist()
+    lp.a_matrix_.value_ = model["data"].tolist()
+    highs = _highs._Highs()
+    error = _highs.HighsStatus.kError
+    if highs.passOptions(highs_options(maxiter, time_limit)) == error or highs.passModel(lp) == error:
+        return None, 0
+    if highs.run() == error:
+        return None, 0
+    info = highs.getInfo()
+    nit = int(info.simplex_iteration_count or info.ipm_iteration_count or 0)
+    if highs.getModelStatus() != _highs.HighsModelStatus.kOptimal:
+        return None, nit  # linprog: no solution, status 1-4
+    solution = highs.getSolution()
+    x = np.array(solution.col_value)
+    slack = model["rhs"] - solution.row_value
+    n_ub = model["n_ub"]
+    status, _ = _check_result(x, info.objective_function_value, 0, np.array(slack[:n_ub]), np.array(slack[n_ub:]),
+                              model["bounds"], _LINPROG_TOL, "", None)
+    return (x if status == 0 else None), nit
