@@ -27,6 +27,7 @@ from scipy.sparse import csr_matrix
 
 from .parallel import map_blocks
 from .quality import CORNER_FRAME_NODES, scaled_jacobian
+from .unique import unique
 
 
 def _cross3(u, v):
@@ -247,6 +248,12 @@ def untangle(
     size = _hex_size(p, sub)
     interior = np.flatnonzero(free & ~surface_nodes)
     surf = np.flatnonzero(free & surface_nodes)
+    # the energy sees only the nodes of ``sub`` (every free node is one): positions are
+    # assembled and gathered over them, not over the whole mesh
+    sub_nodes, sub_local = unique(sub.ravel(), return_inverse=True)
+    sub_local = sub_local.reshape(sub.shape)
+    interior_local = np.searchsorted(sub_nodes, interior)
+    surf_local = np.searchsorted(sub_nodes, surf)
     # gradient scatter: rows = free nodes, columns = (hex, frame, frame node) slots
     slot_node = sub[:, CORNER_FRAME_NODES].reshape(-1)
     slot = np.arange(slot_node.size)
@@ -266,22 +273,23 @@ def untangle(
             from .errors import CancelledError
 
             raise CancelledError("cancelled during untangling")
-        base = p.copy()
+        base = p[sub_nodes]
         _, normals = closest(p[surf]) if surf.size else (None, np.zeros((0, 3)))
         t1, t2 = _tangent_frames(normals) if surf.size else (np.zeros((0, 3)), np.zeros((0, 3)))
         delta = delta_rel * size**3
         n_int = interior.size
 
         def unpack(z):
+            """The positions of the nodes of ``sub`` (in ``sub_nodes`` order) for ``z``."""
             q = base.copy()
-            q[interior] = z[: 3 * n_int].reshape(-1, 3)
+            q[interior_local] = z[: 3 * n_int].reshape(-1, 3)
             uv = z[3 * n_int:].reshape(-1, 2)
-            q[surf] = base[surf] + uv[:, :1] * t1 + uv[:, 1:] * t2
+            q[surf_local] = base[surf_local] + uv[:, :1] * t1 + uv[:, 1:] * t2
             return q
 
         def fun(z):
             q = unpack(z)
-            e, _, g = _frame_energy(q, sub, delta)
+            e, _, g = _frame_energy(q, sub_local, delta)
             g = g.reshape(-1, 3)
             gi = scatter_interior @ g
             gs = scatter_surface @ g
@@ -292,7 +300,7 @@ def untangle(
         # the first L-BFGS step has unit length in coordinate units: scale by the local size
         scale = float(np.median(size))
         zs = lbfgs(lambda w: _scaled(fun, w, scale), z0 / scale, maxiter=maxiter)
-        p = unpack(zs * scale)
+        p[sub_nodes] = unpack(zs * scale)  # p is this call's own copy
         if surf.size:
             p[surf] = closest(p[surf])[0]
     sj1 = scaled_jacobian(p, hexes)
