@@ -10,7 +10,8 @@ primal solution and applies linprog's status rules (HiGHS' model status, then sc
 feasibility check ``_check_result`` with its default tolerance), so it returns linprog's
 solution bit for bit (``tests/test_lp.py`` compares the arrays HiGHS receives and the
 results). Where scipy's HiGHS bindings are not the ones this was written against (scipy's
-private modules move between releases), it calls linprog itself.
+private modules move between releases: missing names, or a call that fails on a changed
+signature), it calls linprog itself from then on.
 
 Problem form (the polish's): minimise ``c @ x`` subject to ``A_ub @ x <= b_ub`` and
 ``bounds[:, 0] <= x <= bounds[:, 1]``; ``A_ub`` a scipy sparse matrix, ``bounds`` (n, 2).
@@ -46,12 +47,15 @@ def solve_ipm(c, A_ub, b_ub, bounds, maxiter, time_limit):
     """``(x, nit)``: linprog's ``res.x`` (None unless its ``status`` is 0) and ``res.nit`` for
     ``linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs-ipm",
     options={"maxiter": maxiter, "time_limit": time_limit})``."""
-    if not _DIRECT:
-        res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs-ipm",
-                      options={"maxiter": maxiter, "time_limit": time_limit})
-        return (res.x if res.status == 0 else None), int(getattr(res, "nit", 0) or 0)
-    model = highs_model(c, A_ub, b_ub, bounds)
-    return _run(model, maxiter, time_limit)
+    global _DIRECT
+    if _DIRECT:
+        try:
+            return _run(highs_model(c, A_ub, b_ub, bounds), maxiter, time_limit)
+        except (AttributeError, TypeError):  # bindings other than these (a scipy release's change)
+            _DIRECT = False
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs-ipm",
+                  options={"maxiter": maxiter, "time_limit": time_limit})
+    return (res.x if res.status == 0 else None), int(getattr(res, "nit", 0) or 0)
 
 
 def highs_model(c, A_ub, b_ub, bounds):

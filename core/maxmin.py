@@ -10,7 +10,7 @@ max-min problem exactly, over every node of the hexes near the minimum at once::
                                                         affected hex) with SJ_f < min + delta_c
                 |dx_i| <= r h_i  (per component)        trust region, h_i = local edge length
 
-(``scipy.optimize.linprog``, HiGHS interior point). The variables are the displacements of the nodes of
+(HiGHS interior point, solved as ``scipy.optimize.linprog`` solves it: :mod:`.lp`). The variables are the displacements of the nodes of
 the hexes with SJ < min + ``delta``: three per interior node, two (tangent-plane coordinates,
 then projected back onto the surface) per surface node.
 

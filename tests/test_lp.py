@@ -100,3 +100,18 @@ def test_without_the_bindings_it_is_linprog(monkeypatch):
         x, nit = core_lp.solve_ipm(c, A, b, bounds, 200, 60.0)
         x_ref, nit_ref = linprog_result(c, A, b, bounds)
         assert np.array_equal(x, x_ref) and nit == nit_ref
+
+
+def test_bindings_that_fail_hand_over_to_linprog(monkeypatch):
+    lps = recorded_polish_lps(monkeypatch)
+
+    def changed(*args, **kwargs):
+        raise TypeError("a changed signature")
+
+    monkeypatch.setattr(core_lp, "_DIRECT", True)  # so that the teardown restores it
+    monkeypatch.setattr(core_lp, "_parse_linprog", changed)
+    c, A, b, bounds = lps[0]
+    x, nit = core_lp.solve_ipm(c, A, b, bounds, 200, 60.0)
+    x_ref, nit_ref = linprog_result(c, A, b, bounds)
+    assert np.array_equal(x, x_ref) and nit == nit_ref
+    assert core_lp._DIRECT is False  # and it stays with linprog
