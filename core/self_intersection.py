@@ -258,7 +258,6 @@ def _crossing_edges(v, t, ids, tol):
     interleave (a, b, a, b), and coinciding angles mean coincident triangles. Returns
     ``(pairs (k, 2), points (k, 3))``, one triangle of each sheet per crossing.
     """
-    m = len(t)
     hfrom = t.reshape(-1)
     hto = t[:, [1, 2, 0]].reshape(-1)
     gf, gt = ids[hfrom], ids[hto]
