@@ -2,16 +2,17 @@
 
 ``scipy.optimize.linprog(method="highs-ipm")`` builds the HiGHS model, runs it, and then turns
 the dual solution into bound marginals with a Python loop over the columns (scipy 1.15-1.17,
-``_highspy/_highs_wrapper.py``): 10% of the LP time of the polish (bumpy_torus at the authors'
-count 3.1 of 30.4 s, the bunny at default density 3.5 of 24.2 s), for values the polish never
-reads. :func:`solve_ipm` gives HiGHS the same model (scipy's own input parsing, the same
-sparse conversion, the same infinities) and the same options as linprog does, reads only the
-primal solution and applies linprog's status rules (HiGHS' model status, then scipy's
-feasibility check ``_check_result`` with its default tolerance), so it returns linprog's
-solution bit for bit (``tests/test_lp.py`` compares the arrays HiGHS receives and the
-results). Where scipy's HiGHS bindings are not the ones this was written against (scipy's
-private modules move between releases: missing names, or a call that fails on a changed
-signature), it calls linprog itself from then on.
+``_highspy/_highs_wrapper.py``). Its wrapper's own time was 10% of the polish's LP time
+(bumpy_torus at the authors' count 3.1 of 30.4 s, the bunny at default density 3.5 of
+24.2 s), most of it the bindings converting the model's numpy arrays element by element.
+:func:`solve_ipm` gives HiGHS the same model (scipy's own input parsing, the same sparse
+conversion, the same infinities) as lists (converted in half the time) with the same options,
+reads only the primal solution and applies linprog's status rules (HiGHS' model status, then
+scipy's feasibility check ``_check_result`` with its default tolerance): linprog's solution
+bit for bit (``tests/test_lp.py`` compares the arrays HiGHS receives and the results), in 4%
+less time on 40 recorded bunny LPs (3.72 -> 3.58 s). Where scipy's HiGHS bindings are not the
+ones this was written against (scipy's private modules move between releases: missing names,
+or a call that fails on a changed signature), it calls linprog itself from then on.
 
 Problem form (the polish's): minimise ``c @ x`` subject to ``A_ub @ x <= b_ub`` and
 ``bounds[:, 0] <= x <= bounds[:, 1]``; ``A_ub`` a scipy sparse matrix, ``bounds`` (n, 2).
