@@ -61,6 +61,13 @@ def point_keys(q: np.ndarray) -> np.ndarray:
     return (q[..., 0] << 42) | (q[..., 1] << 21) | q[..., 2]
 
 
+def unpack_point_keys(keys: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`point_keys`: ``(n, 3)`` int64 points."""
+    keys = np.asarray(keys, dtype=np.int64)
+    mask = (1 << 21) - 1
+    return np.stack([keys >> 42, (keys >> 21) & mask, keys & mask], axis=-1)
+
+
 def unique_points(q: np.ndarray):
     """Deduplicate integer points (n,3): returns ``(unique (u,3), inverse (n,))``."""
     q = np.asarray(q, dtype=np.int64)

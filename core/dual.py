@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cellkeys import point_keys, unique_points
+from .cellkeys import point_keys, unique_points, unpack_point_keys
 from .octree import INTERNAL, LEAF, OUTSIDE, Octree
 from .templates import KIND_CODES, load_templates
 from .unique import unique
@@ -74,9 +74,18 @@ def vertex_incidence(octree: Octree):
     Returns ``(vertex_q (V8,3) int64, leaves (V8,8) int64)``.
     """
     size = octree.leaf_size()
-    corners = octree.leaf_min_corners()[:, None, :] + VTK_CORNER_BITS[None, :, :] * size[:, None, None]
-    corners = corners.reshape(-1, 3)
-    uniq, inverse = unique_points(corners)
+    mins = octree.leaf_min_corners()
+    if mins.size == 0 or (mins.min() >= 0 and (mins + size[:, None]).max() < (1 << 21)):
+        # packed keys of the corners (cellkeys.point_keys) built per corner without the
+        # (N, 8, 3) corner array: while every coordinate fits its 21 bits the packing is
+        # additive, key(min + bits * s) = key(min) + s * key(bits); the same keys, the same
+        # sort (bumpy_torus, 1.1M leaves: 1.93 -> 1.19 s; the same duals on the 14 shared models)
+        keys = point_keys(mins)[:, None] + size[:, None] * point_keys(VTK_CORNER_BITS)[None, :]
+        ukeys, inverse = unique(keys.reshape(-1), return_inverse=True)
+        uniq = unpack_point_keys(ukeys)
+    else:
+        corners = mins[:, None, :] + VTK_CORNER_BITS[None, :, :] * size[:, None, None]
+        uniq, inverse = unique_points(corners.reshape(-1, 3))
     counts = np.bincount(inverse, minlength=uniq.shape[0])
     valence8 = counts == 8
     # slot of each (leaf, corner) incidence: the octant in which the leaf lies

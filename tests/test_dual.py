@@ -69,3 +69,22 @@ def test_template_points_coincide_with_leaf_centres():
     used = {tuple(p) for p in dual.points_q.tolist()}
     hits = sum(tuple(c) in used for c in centres.tolist())
     assert hits > 0.5 * tree.n_leaves
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_vertex_incidence_from_additive_keys_is_the_corner_dedup(seed):
+    from core.cellkeys import unique_points
+    from core.dual import Q_PER_GRID, VTK_CORNER_BITS, vertex_incidence
+
+    tree = random_octree(seed)
+    size = tree.leaf_size()
+    corners = tree.leaf_min_corners()[:, None, :] + VTK_CORNER_BITS[None, :, :] * size[:, None, None]
+    uniq, inverse = unique_points(corners.reshape(-1, 3))
+    valence8 = np.bincount(inverse, minlength=len(uniq)) == 8
+    vertex_q, leaves = vertex_incidence(tree)
+    assert np.array_equal(vertex_q, uniq[valence8] * Q_PER_GRID)
+    assert leaves.shape == (int(valence8.sum()), 8) and (leaves >= 0).all()
+    # every leaf listed at a vertex has that vertex among its corners
+    rows = np.repeat(np.arange(len(leaves)), 8)
+    owner_corners = corners[leaves.ravel()]
+    assert (owner_corners == (vertex_q // Q_PER_GRID)[rows][:, None, :]).all(axis=2).any(axis=1).all()
