@@ -25,19 +25,15 @@ from scipy.optimize import linprog
 
 try:  # scipy's own HiGHS bindings and input parsing (private: checked, else linprog)
     from scipy.optimize._highspy import _core as _highs
+    from scipy.optimize._linprog_highs import _replace_inf
     from scipy.optimize._linprog_util import _LPProblem, _check_result, _parse_linprog
-    from scipy.sparse import issparse, vstack
+    from scipy.sparse import csc_array, issparse, vstack
 
     _DIRECT = all(hasattr(_highs, name) for name in (
-        "_Highs", "HighsLp", "HighsOptions", "MatrixFormat", "HighsModelStatus", "HighsStatus", "kHighsInf",
+        "_Highs", "HighsLp", "HighsOptions", "MatrixFormat", "HighsModelStatus", "HighsStatus",
         "simplex_constants"))
 except ImportError:  # pragma: no cover - depends on the scipy release
     _DIRECT = False
-
-try:
-    from scipy.sparse import csc_array as _csc
-except ImportError:  # pragma: no cover - scipy < 1.8
-    from scipy.sparse import csc_matrix as _csc
 
 #: linprog's default feasibility tolerance (``options["tol"]``), from which ``_check_result``
 #: derives its own
@@ -72,11 +68,9 @@ def highs_model(c, A_ub, b_ub, bounds):
     lhs = np.concatenate((lhs_ub, b_eq))
     rhs = np.concatenate((b_ub, b_eq))
     A = vstack((A_ub, A_eq)) if issparse(A_ub) or issparse(A_eq) else np.vstack((A_ub, A_eq))
-    A = _csc(A)
+    A = csc_array(A)  # scipy 1.15's linprog converts with csc_matrix: the same arrays
     for x in (rhs, lhs, lb, ub):
-        infs = np.isinf(x)
-        with np.errstate(invalid="ignore"):
-            x[infs] = np.sign(x[infs]) * _highs.kHighsInf
+        _replace_inf(x)  # in place, as linprog does
     return {"c": c, "indptr": A.indptr, "indices": A.indices, "data": A.data, "lhs": lhs, "rhs": rhs,
             "lb": lb, "ub": ub, "bounds": bounds, "n_ub": len(b_ub)}
 
