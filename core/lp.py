@@ -6,11 +6,16 @@ the dual solution into bound marginals with a Python loop over the columns (scip
 (bumpy_torus at the authors' count 3.1 of 30.4 s, the bunny at default density 3.5 of
 24.2 s), most of it the bindings converting the model's numpy arrays element by element.
 :func:`solve_ipm` gives HiGHS the same model (scipy's own input parsing, the same sparse
-conversion, the same infinities) as lists (converted in half the time) with the same options,
-reads only the primal solution and applies linprog's status rules (HiGHS' model status, then
-scipy's feasibility check ``_check_result`` with its default tolerance): linprog's solution
-bit for bit (``tests/test_lp.py`` compares the arrays HiGHS receives and the results), in 4%
-less time on 40 recorded bunny LPs (3.72 -> 3.58 s). Where scipy's HiGHS bindings are not the
+conversion, the same infinities) through the bindings' array form of ``passModel`` (their
+buffers copied in C++, not a Python float per value as linprog's ``HighsLp`` fields take
+them) with the same options, reads only the primal solution and applies linprog's status
+rules (HiGHS' model status, then scipy's feasibility check ``_check_result`` with its default
+tolerance): linprog's solution bit for bit (``tests/test_lp.py`` compares the arrays HiGHS
+receives, the model it holds and the results). Time: on 40 recorded bunny LPs 3.72 s with
+linprog, 3.58 s with the model's vectors as lists; on the 121 LPs of a bunny run at default
+density 15.3 s with lists, 12.4 s with arrays (scipy 1.17.1; 14.9 -> 11.8 s with 1.15.3),
+the same solutions and iteration counts on those and on the 85 of bumpy_torus at the
+authors' count. Where scipy's HiGHS bindings are not the
 ones this was written against (scipy's private modules move between releases: missing names,
 or a call that fails on a changed signature), it calls linprog itself from then on.
 
@@ -30,7 +35,7 @@ try:  # scipy's own HiGHS bindings and input parsing (private: checked, else lin
     from scipy.sparse import csc_array, issparse, vstack
 
     _DIRECT = all(hasattr(_highs, name) for name in (
-        "_Highs", "HighsLp", "HighsOptions", "MatrixFormat", "HighsModelStatus", "HighsStatus",
+        "_Highs", "HighsOptions", "MatrixFormat", "ObjSense", "HighsModelStatus", "HighsStatus",
         "simplex_constants"))
 except ImportError:  # pragma: no cover - depends on the scipy release
     _DIRECT = False
@@ -91,27 +96,29 @@ def highs_options(maxiter, time_limit):
     return options
 
 
-def _run(model, maxiter, time_limit):
-    n_col, n_row = model["c"].size, model["rhs"].size
-    lp = _highs.HighsLp()
-    lp.num_col_ = n_col
-    lp.num_row_ = n_row
-    lp.a_matrix_.num_col_ = n_col
-    lp.a_matrix_.num_row_ = n_row
-    lp.a_matrix_.format_ = _highs.MatrixFormat.kColwise
-    # lists: the bindings convert a list to a C++ vector in half the time of a numpy array
-    # (element by element through numpy scalars); the same numbers either way
-    lp.col_cost_ = model["c"].tolist()
-    lp.col_lower_ = model["lb"].tolist()
-    lp.col_upper_ = model["ub"].tolist()
-    lp.row_lower_ = model["lhs"].tolist()
-    lp.row_upper_ = model["rhs"].tolist()
-    lp.a_matrix_.start_ = model["indptr"].tolist()
-    lp.a_matrix_.index_ = model["indices"].tolist()
-    lp.a_matrix_.value_ = model["data"].tolist()
+def loaded_highs(model, maxiter, time_limit):
+    """A HiGHS instance holding ``model`` (:func:`highs_model`) and linprog's options, or None
+    when HiGHS refuses either. The model goes in through the bindings' array form of
+    ``passModel`` (they copy the buffers: the same numbers as the ``HighsLp`` that linprog
+    fills, without a Python float per value), every column continuous as in linprog's LP."""
     highs = _highs._Highs()
     error = _highs.HighsStatus.kError
-    if highs.passOptions(highs_options(maxiter, time_limit)) == error or highs.passModel(lp) == error:
+    if highs.passOptions(highs_options(maxiter, time_limit)) == error:
+        return None
+    f64, i32 = np.float64, np.int32
+    status = highs.passModel(
+        model["c"].size, model["rhs"].size, int(model["indptr"][-1]), int(_highs.MatrixFormat.kColwise),
+        int(_highs.ObjSense.kMinimize), 0.0,
+        *(np.ascontiguousarray(model[k], dtype=f64) for k in ("c", "lb", "ub", "lhs", "rhs")),
+        np.ascontiguousarray(model["indptr"], dtype=i32), np.ascontiguousarray(model["indices"], dtype=i32),
+        np.ascontiguousarray(model["data"], dtype=f64), np.zeros(model["c"].size, dtype=i32))
+    return None if status == error else highs
+
+
+def _run(model, maxiter, time_limit):
+    highs = loaded_highs(model, maxiter, time_limit)
+    error = _highs.HighsStatus.kError
+    if highs is None:
         return None, 0
     if highs.run() == error:
         return None, 0

@@ -63,6 +63,41 @@ def test_highs_gets_the_arrays_and_options_linprog_gives_it(monkeypatch):
         assert getattr(ours, key) == (value if isinstance(value, (bool, str, float)) else int(value)), key
 
 
+def highs_lp_as_linprog_fills_it(model):
+    """The HighsLp of scipy's linprog wrapper (``_highspy/_highs_wrapper.py``): its fields set
+    from the model's arrays."""
+    h = core_lp._highs
+    lp = h.HighsLp()
+    lp.num_col_, lp.num_row_ = model["c"].size, model["rhs"].size
+    lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = lp.num_col_, lp.num_row_
+    lp.a_matrix_.format_ = h.MatrixFormat.kColwise
+    lp.col_cost_, lp.col_lower_, lp.col_upper_ = model["c"], model["lb"], model["ub"]
+    lp.row_lower_, lp.row_upper_ = model["lhs"], model["rhs"]
+    lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = model["indptr"], model["indices"], model["data"]
+    return lp
+
+
+def test_highs_holds_the_model_linprog_gives_it(monkeypatch):
+    """The array form of passModel: HiGHS holds the same LP as after linprog's HighsLp (both
+    as HiGHS keeps them, e.g. without the matrix's explicit zeros), continuous, minimised."""
+    h = core_lp._highs
+    for c, A, b, bounds in recorded_polish_lps(monkeypatch)[:4]:
+        model = core_lp.highs_model(c, A, b, bounds)
+        ours = core_lp.loaded_highs(model, 200, 60.0)
+        ref = h._Highs()
+        assert ours is not None and ref.passModel(highs_lp_as_linprog_fills_it(model)) != h.HighsStatus.kError
+        held, want = ours.getLp(), ref.getLp()
+        assert (held.num_col_, held.num_row_) == (want.num_col_, want.num_row_) == (len(c), len(b))
+        for field in ("col_cost_", "col_lower_", "col_upper_", "row_lower_", "row_upper_"):
+            assert np.array_equal(getattr(held, field), getattr(want, field)), field
+        for field in ("start_", "index_", "value_"):
+            assert np.array_equal(getattr(held.a_matrix_, field), getattr(want.a_matrix_, field)), field
+        assert held.a_matrix_.format_ == want.a_matrix_.format_
+        assert held.sense_ == want.sense_ == h.ObjSense.kMinimize and held.offset_ == want.offset_ == 0.0
+        assert not np.any(np.asarray(held.integrality_, dtype=int))  # continuous (or none given)
+        assert ours.getOptions().ipm_iteration_limit == 200
+
+
 def test_polish_lps_have_linprogs_solutions_bit_for_bit(monkeypatch):
     iterations = []
     for c, A, b, bounds in recorded_polish_lps(monkeypatch):
