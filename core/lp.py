@@ -15,9 +15,9 @@ receives, the model it holds and the results). Time: on 40 recorded bunny LPs 3.
 linprog, 3.58 s with the model's vectors as lists; on the 121 LPs of a bunny run at default
 density 15.3 s with lists, 12.4 s with arrays (scipy 1.17.1; 14.9 -> 11.8 s with 1.15.3),
 the same solutions and iteration counts on those and on the 85 of bumpy_torus at the
-authors' count. Where scipy's HiGHS bindings are not the
-ones this was written against (scipy's private modules move between releases: missing names,
-or a call that fails on a changed signature), it calls linprog itself from then on.
+authors' count. Where scipy's HiGHS bindings are not the ones this was written against
+(scipy's private modules move between releases: missing names, or a call that fails on a
+changed signature), it calls linprog itself from then on.
 
 Problem form (the polish's): minimise ``c @ x`` subject to ``A_ub @ x <= b_ub`` and
 ``bounds[:, 0] <= x <= bounds[:, 1]``; ``A_ub`` a scipy sparse matrix, ``bounds`` (n, 2).
