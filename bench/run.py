@@ -19,6 +19,10 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # core, for the checks' defaults
+
+from checks import print_verdicts  # noqa: E402 (bench/ is this script's own folder)
+
 SHARED = Path(os.environ.get("HEXMESH_SHARED", REPO.parent / "shared"))
 AUTHORS_SECONDS = {"bunny": 358.0, "bottle1": 218.0, "lion_recon": 2046.0, "david": 10450.0}
 
@@ -30,7 +34,7 @@ def reference():
 
 def run_one(model: str, stage: str, extra: list[str]) -> dict:
     code = (
-        "import json,sys; sys.path.insert(0, %r)\n"
+        "import json,sys; sys.path[:0] = [%r, %r]\n"
         "from core.exchange import read_surface\nfrom core.pipeline import generate\nfrom core.settings import Settings\n"
         "kw = json.loads(sys.argv[2])\n"
         "s = read_surface(sys.argv[1])\n"
@@ -38,7 +42,10 @@ def run_one(model: str, stage: str, extra: list[str]) -> dict:
         "if r.stage == 'final':\n"
         "    from core.hausdorff import hausdorff\n"
         "    r.report['hausdorff'] = hausdorff(r.points, r.hexes, s.vertices, s.triangles)\n"
-        "print(json.dumps(r.report))\n" % (str(REPO), stage)
+        "    from core.repair import repaired_surface\n"
+        "    from checks import topology_summary\n"
+        "    r.report['topology'] = topology_summary(r.hexes, repaired_surface(s.vertices, s.triangles)[0].triangles)\n"
+        "print(json.dumps(r.report))\n" % (str(REPO), str(REPO / "bench"), stage)
     )
     kw = {}
     for item in extra:
@@ -131,6 +138,7 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=[], help="extra setting, e.g. resolution=48")
     ap.add_argument("--json", help="also write all reports here")
     ap.add_argument("--from-json", help="print the table of the reports saved by an earlier --json, run nothing")
+    ap.add_argument("--check", action="store_true", help="exit with status 1 when a must-show item or target fails")
     args = ap.parse_args(argv)
     ref = reference()
     print(HEADER)
@@ -139,7 +147,7 @@ def main(argv=None):
         for rep in rows:
             print(table_row(rep, ref[rep["model"]]))
         print_stage_table(rows)
-        return
+        return _verdicts(rows, ref, args.check)
     models = args.models.split(",") if args.models else sorted(ref)
     rows = []
     for model in models:
@@ -152,7 +160,14 @@ def main(argv=None):
     print_stage_table(rows)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))
+    return _verdicts(rows, ref, args.check)
+
+
+def _verdicts(rows, ref, check) -> int:
+    """Print the must-show items and targets (:mod:`checks`); the exit status for ``--check``."""
+    ok = print_verdicts(rows, ref)
+    return 1 if check and not ok else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
