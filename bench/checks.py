@@ -14,7 +14,8 @@ Items per row (a :class:`Verdict` each; ``None`` for ``ok`` when the report cann
   the input's bounding-box diagonal) at most 0.5%, or the authors' ``ref_hausdorff_rel``
   where theirs is larger;
 * ``count``: with ``target_hexes`` set, the final count within 15% of it;
-* ``topology``: the boundary is a conforming closed 2-manifold quad surface with one
+* ``topology``: the boundary is a conforming closed 2-manifold quad surface (every edge in two
+  quads, every vertex with one fan of quads) with one
   component per input shell and the same Euler characteristics (so the same genus), and the
   hexes form one connected volume per solid (``report["topology"]``, written by
   :func:`topology_summary` in the benchmark's worker);
@@ -99,6 +100,7 @@ def _topology_verdict(rep: dict) -> Verdict:
     solids = (rep.get("repair") or {}).get("n_solids")
     ok = (
         t["conforming"]
+        and t.get("n_non_manifold_vertices", 0) == 0
         and sorted(t["boundary_euler"]) == sorted(t["shell_euler"])
         and (solids is None or t["n_volumes"] == solids)
     )
@@ -108,9 +110,11 @@ def _topology_verdict(rep: dict) -> Verdict:
 def topology_summary(hexes, surface_triangles) -> dict:
     """What ``topology`` judges, as plain numbers: ``conforming`` (no quad in more than two
     hexes, shared quads opposite, every boundary edge in exactly two boundary quads),
+    ``n_non_manifold_vertices`` (boundary vertices whose quads form more than one fan),
     ``boundary_euler`` (V - E + F of each connected component of the boundary quads),
     ``shell_euler`` (the same for each edge-connected shell of the input triangles) and
     ``n_volumes`` (face-connected components of the hexes)."""
+    from core.restriction import non_manifold_vertices
     from core.topology import boundary_quads, conformity, euler_characteristic, hex_components, quad_surface_components
 
     hexes = np.asarray(hexes, dtype=np.int64)
@@ -119,6 +123,7 @@ def topology_summary(hexes, surface_triangles) -> dict:
     boundary = [euler_characteristic(quads[labels == c]) for c in range(int(labels.max()) + 1)] if labels.size else []
     return {
         "conforming": bool(conformity(hexes).ok),
+        "n_non_manifold_vertices": int(non_manifold_vertices(quads, int(hexes.max()) + 1 if hexes.size else 0).sum()),
         "boundary_euler": boundary,
         "shell_euler": shell_euler_characteristics(surface_triangles),
         "n_volumes": int(hex_components(hexes).max()) + 1 if hexes.shape[0] else 0,

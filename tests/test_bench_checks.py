@@ -32,7 +32,8 @@ GOOD = {
     "hausdorff": {"max_rel": 0.004, "mean_rel": 0.0002},
     "settings": {"target_hexes": 21695, "cell_size": 0.3, "stage": "final"},
     "repair": {"n_solids": 1},
-    "topology": {"conforming": True, "boundary_euler": [2], "shell_euler": [2], "n_volumes": 1},
+    "topology": {"conforming": True, "n_non_manifold_vertices": 0, "boundary_euler": [2], "shell_euler": [2],
+                 "n_volumes": 1},
     "final": {"optimisation": {"wall_guard": False}},
     "seconds": {"sizing": 0.4, "octree": 0.6, "dual": 0.3, "optimise": 40.0},
     "seconds_total": 50.0,
@@ -69,6 +70,7 @@ def test_a_report_within_every_bound_passes_every_item():
         (("n_hexes",), 25000, "count"),  # +15.2% of the target
         (("n_hexes",), 18400, "count"),  # -15.2%
         (("topology", "conforming"), False, "topology"),
+        (("topology", "n_non_manifold_vertices"), 1, "topology"),
         (("topology", "boundary_euler"), [2, 2], "topology"),  # a cavity filled or a shell split
         (("topology", "boundary_euler"), [0], "topology"),  # another genus
         (("topology", "n_volumes"), 2, "topology"),
@@ -120,13 +122,18 @@ def test_topology_summary_of_a_block_a_ring_and_two_blocks():
     block = hex_block(3)
     sphere = icosphere(1)[1]
     t = checks.topology_summary(block, sphere)
-    assert t == {"conforming": True, "boundary_euler": [2], "shell_euler": [2], "n_volumes": 1}
+    assert t == {"conforming": True, "n_non_manifold_vertices": 0, "boundary_euler": [2], "shell_euler": [2],
+                 "n_volumes": 1}
     ring = block[[h for h in range(27) if h not in (4, 13, 22)]]  # the middle column removed
     t = checks.topology_summary(ring, torus(2.0, 0.5, 12, 8)[1])
     assert t["boundary_euler"] == [0] and t["shell_euler"] == [0] and t["n_volumes"] == 1 and t["conforming"]
     two = np.concatenate([block, block + block.max() + 1])
     t = checks.topology_summary(two, concat(icosphere(1), icosphere(1, r=0.5))[1])
     assert t["n_volumes"] == 2 and t["boundary_euler"] == [2, 2] and t["shell_euler"] == [2, 2]
+    # two blocks sharing one corner point: each edge in two quads, but a pinched vertex
+    pinch = np.concatenate([block, block + (block.max() - 0)])
+    t = checks.topology_summary(pinch, concat(icosphere(1), icosphere(1, r=0.5))[1])
+    assert t["conforming"] and t["n_non_manifold_vertices"] == 1 and t["n_volumes"] == 2
     flipped = block.copy()
     flipped[0] = flipped[0][[4, 5, 6, 7, 0, 1, 2, 3]]  # one hex inside out: shared faces agree
     assert checks.topology_summary(flipped, sphere)["conforming"] is False
