@@ -112,7 +112,7 @@ def topology_summary(hexes, surface_triangles) -> dict:
     hexes, shared quads opposite, every boundary edge in exactly two boundary quads),
     ``n_non_manifold_vertices`` (boundary vertices whose quads form more than one fan),
     ``boundary_euler`` (V - E + F of each connected component of the boundary quads),
-    ``shell_euler`` (the same for each edge-connected shell of the input triangles) and
+    ``shell_euler`` (the same for each shell (connected component) of the input triangles) and
     ``n_volumes`` (face-connected components of the hexes)."""
     from core.restriction import non_manifold_vertices
     from core.topology import boundary_quads, conformity, euler_characteristic, hex_components, quad_surface_components
@@ -131,27 +131,21 @@ def topology_summary(hexes, surface_triangles) -> dict:
 
 
 def shell_euler_characteristics(triangles) -> list[int]:
-    """V - E + F of each edge-connected component of a triangle surface (2 for a sphere-like
+    """V - E + F of each connected component of a triangle surface (2 for a sphere-like
     shell, 0 for a torus-like one)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    from core.unique import unique, unique_rows
+    from core.topology import euler_characteristic
 
     t = np.asarray(triangles, dtype=np.int64)
     if t.shape[0] == 0:
         return []
-    edges = np.sort(np.stack([t, np.roll(t, -1, axis=1)], axis=-1).reshape(-1, 2), axis=1)
     n_v = int(t.max()) + 1
-    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n_v, n_v))
-    _, vertex_label = connected_components(graph, directed=False)
+    edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]]])
+    _, vertex_label = connected_components(coo_matrix((np.ones(len(edges)), edges.T), shape=(n_v, n_v)), directed=False)
     tri_label = vertex_label[t[:, 0]]
-    out = []
-    for c in unique(tri_label).tolist():
-        tc = t[tri_label == c]
-        e = np.sort(np.stack([tc, np.roll(tc, -1, axis=1)], axis=-1).reshape(-1, 2), axis=1)
-        out.append(int(unique(tc).size - unique_rows(e).shape[0] + tc.shape[0]))
-    return out
+    return [euler_characteristic(t[tri_label == c]) for c in np.unique(tri_label).tolist()]
 
 
 @dataclass(frozen=True)
