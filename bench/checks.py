@@ -8,7 +8,8 @@ so a table run says by itself which items hold instead of being checked by hand.
 Items per row (a :class:`Verdict` each; ``None`` for ``ok`` when the report cannot tell):
 
 * ``valid``: every hex has a positive scaled Jacobian (Verdict, min over 9 frames);
-* ``min SJ``: the mesh's min SJ at least the authors' ``ref_min_sj``;
+* ``min SJ``: the mesh's min SJ at least the authors' ``ref_min_sj``, judged on the runs the
+  issue compares (:func:`run_kind`: default settings, or the authors' count), n/a on others;
 * ``max ER`` / ``p99 ER``: max edge ratio at most 10, its 99th percentile at most 4;
 * ``Hausdorff``: the two-sided distance (``report["hausdorff"]["max_rel"]``, a fraction of
   the input's bounding-box diagonal) at most 0.5%, or the authors' ``ref_hausdorff_rel``
@@ -70,7 +71,10 @@ def row_verdicts(rep: dict, ref: dict) -> list[Verdict]:
     min_sj = float(rep["min_sj"])
     out.append(Verdict("valid", rep["n_sj_below_0"] == 0 and min_sj > 0, f"{rep['n_sj_below_0']} hexes SJ<=0"))
     ref_sj = _float(ref.get("ref_min_sj"))
-    out.append(Verdict("min SJ", None if math.isnan(ref_sj) else min_sj >= ref_sj, f"{min_sj:.4f} (authors {ref_sj:g})"))
+    if math.isnan(ref_sj) or run_kind(rep, ref) is None:
+        out.append(Verdict("min SJ", None, f"{min_sj:.4f} (the authors' {ref_sj:g} is for their count or our defaults)"))
+    else:
+        out.append(Verdict("min SJ", min_sj >= ref_sj, f"{min_sj:.4f} (authors {ref_sj:g})"))
     er, p99 = float(rep["max_edge_ratio"]), float(rep["p99_edge_ratio"])
     out.append(Verdict("max ER", er <= MAX_EDGE_RATIO, f"{er:.2f}"))
     out.append(Verdict("p99 ER", p99 <= P99_EDGE_RATIO, f"{p99:.4f}"))
@@ -164,15 +168,19 @@ SPEED_TARGETS = (
 )
 
 
-def _applies(target: SpeedTarget, rep: dict, ref: dict | None) -> bool:
-    if "error" in rep or (target.model is not None and rep["model"] != target.model):
-        return False
-    wanted = (rep.get("settings") or {}).get("target_hexes")
-    if target.at == "default":
-        return wanted is None and _default_settings(rep.get("settings") or {})
-    if target.at == "authors' count":
-        return ref is not None and wanted is not None and int(wanted) == int(ref["ref_hexes"])
-    return rep["n_hexes"] >= 850_000
+def run_kind(rep: dict, ref: dict | None) -> str | None:
+    """``"default"`` (every setting at its default), ``"authors' count"`` (``target_hexes`` the
+    authors' count, the other settings at their defaults), or None: the two kinds of run the
+    issue compares with the authors' numbers."""
+    settings = dict(rep.get("settings") or {})
+    wanted = settings.pop("target_hexes", None)
+    if not _default_settings(settings):
+        return None
+    if wanted is None:
+        return "default"
+    if ref is not None and ref.get("ref_hexes") and int(wanted) == int(ref["ref_hexes"]):
+        return "authors' count"
+    return None
 
 
 def _default_settings(settings: dict) -> bool:
@@ -181,7 +189,16 @@ def _default_settings(settings: dict) -> bool:
     from core.settings import Settings
 
     defaults = Settings()
-    return all(getattr(defaults, k) == v for k, v in settings.items() if k not in ("cell_size", "stage") and hasattr(defaults, k))
+    return all(getattr(defaults, k) == v for k, v in settings.items()
+               if k not in ("cell_size", "stage") and hasattr(defaults, k))
+
+
+def _applies(target: SpeedTarget, rep: dict, ref: dict | None) -> bool:
+    if "error" in rep or (target.model is not None and rep["model"] != target.model):
+        return False
+    if target.at == "1M":
+        return rep["n_hexes"] >= 850_000
+    return run_kind(rep, ref) == target.at
 
 
 def speed_verdicts(rows: list[dict], refs: dict) -> list[Verdict]:

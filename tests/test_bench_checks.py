@@ -103,6 +103,18 @@ def test_what_the_report_cannot_tell_is_not_judged():
     assert [v.mark for v in checks.row_verdicts(rep, REF)].count("n/a") == 3
 
 
+def test_the_authors_minimum_is_judged_only_where_the_issue_compares_it():
+    low = changed(("min_sj",), 0.49)
+    assert marks(low)["min SJ"] is False  # at the authors' count
+    default = changed(("settings", "target_hexes"), None, low)
+    assert checks.run_kind(default, REF) == "default" and marks(default)["min SJ"] is False
+    for other in (changed(("settings", "target_hexes"), 1000000, low),  # 1M hexes
+                  changed(("settings",), dict(GOOD["settings"], time_budget=10.0), low)):  # a shorter budget
+        assert checks.run_kind(other, REF) is None
+        got = marks(other)
+        assert got["min SJ"] is None and got["max ER"] and got["valid"]
+
+
 def test_a_failed_run_fails():
     (v,) = checks.row_verdicts({"model": "bunny", "error": "MemoryError"}, REF)
     assert v.ok is False and "MemoryError" in v.measured
