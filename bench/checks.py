@@ -64,7 +64,8 @@ def _float(text) -> float:
 
 def row_verdicts(rep: dict, ref: dict) -> list[Verdict]:
     """The must-show items of one report ``rep`` (``stage`` final) against its ``reference.csv``
-    row ``ref``; a report with ``error`` fails every item."""
+    row ``ref``, in the order of :data:`ITEMS`; a report with ``error`` (the run failed) gives
+    one failing verdict, ``run``."""
     if "error" in rep:
         return [Verdict("run", False, rep["error"])]
     out = []

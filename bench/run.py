@@ -1,9 +1,10 @@
 """Benchmark: run the pipeline on every shared surface and print a table.
 
 Usage: ``python bench/run.py [--stage dual|final] [--models bunny,bone] [--match-reference]
-[--set target_hexes=N] [--json out.json]``; ``--from-json out.json`` prints the tables of an
-earlier run again. Two tables: quality, counts and totals per model, then wall seconds per
-stage (:func:`stage_row`). Each model runs in its own subprocess so the peak RSS
+[--set target_hexes=N] [--json out.json] [--check]``; ``--from-json out.json`` prints the
+tables of an earlier run again. Three tables: quality, counts and totals per model, wall
+seconds per stage (:func:`stage_row`), then the verdicts on the must-show items and the
+speed and memory targets (:mod:`checks`; ``--check``: exit status 1 when one fails). Each model runs in its own subprocess so the peak RSS
 column is per model. Reads ../shared/bench (or $HEXMESH_SHARED/bench); never copies it.
 Targets (issue core-1/core-2) live here, not in tests.
 """
