@@ -142,6 +142,7 @@ def shell_euler_characteristics(triangles) -> list[int]:
     from scipy.sparse.csgraph import connected_components
 
     from core.topology import euler_characteristic
+    from core.unique import unique
 
     t = np.asarray(triangles, dtype=np.int64)
     if t.shape[0] == 0:
@@ -150,7 +151,7 @@ def shell_euler_characteristics(triangles) -> list[int]:
     edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]]])
     _, vertex_label = connected_components(coo_matrix((np.ones(len(edges)), edges.T), shape=(n_v, n_v)), directed=False)
     tri_label = vertex_label[t[:, 0]]
-    return [euler_characteristic(t[tri_label == c]) for c in np.unique(tri_label).tolist()]
+    return [euler_characteristic(t[tri_label == c]) for c in unique(tri_label).tolist()]
 
 
 @dataclass(frozen=True)

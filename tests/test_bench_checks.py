@@ -143,7 +143,7 @@ def test_topology_summary_of_a_block_a_ring_and_two_blocks():
     t = checks.topology_summary(two, concat(icosphere(1), icosphere(1, r=0.5))[1])
     assert t["n_volumes"] == 2 and t["boundary_euler"] == [2, 2] and t["shell_euler"] == [2, 2]
     # two blocks sharing one corner point: each edge in two quads, but a pinched vertex
-    pinch = np.concatenate([block, block + (block.max() - 0)])
+    pinch = np.concatenate([block, block + block.max()])  # its node 0 is the first's last
     t = checks.topology_summary(pinch, concat(icosphere(1), icosphere(1, r=0.5))[1])
     assert t["conforming"] and t["n_non_manifold_vertices"] == 1 and t["n_volumes"] == 2
     flipped = block.copy()
