@@ -17,8 +17,9 @@
 8. improvement attempts (:func:`_improve`) while the mesh deviates from the surface by more
    than ``settings.max_deviation`` or the quality target is not reached, and at least
    ``RECUT_MIN_SHARE`` of the optimiser's time budget is left, each warm (nodes the previous
-   mesh had start at their optimised positions, no relaxation) with the time left; a kind of
-   attempt that does not gain is not tried again:
+   mesh had start at their optimised positions, no relaxation; the sweeps move only the nodes
+   within ``SWEEP_RINGS`` hex rings of those it added or moved, the polish every node) with
+   the time left; a kind of attempt that does not gain is not tried again:
 
    * **fit refinement** (:mod:`.fit_refinement`, first, at most ``MAX_FIT_REFINEMENTS``):
      the leaves holding the boundary and surface samples farther than ``FIT_MARGIN`` of the
@@ -110,6 +111,13 @@ FIT_SJ_ALLOWANCE = 0.05
 #: with ``settings.target_hexes``, an attempt is kept only while the mesh has at most this
 #: share more hexes than the target (or no more than the mesh it would replace)
 TARGET_HEXES_SLACK = 0.15
+#: a warm attempt's sweeps move only the nodes within this many hex rings of the nodes it
+#: added or moved (its polish and the band sweeps near the minimum move every node). Both
+#: tables (session 21): mean min SJ +0.0020 at default density and +0.0021 at the authors'
+#: counts with 4 rings (2: +0.0035 / +0.0007; 1: -0.0001; 8: +0.0017 with fertility below
+#: the authors'): within the spread of a few hundredths, but fertility, the tightest row,
+#: 0.588 -> 0.608 (README, Method choices)
+SWEEP_RINGS = 4
 
 
 class _OverCount(Exception):
@@ -511,6 +519,7 @@ class _Layered:
     core_kind: np.ndarray
     core_node_dual: np.ndarray
     layer: object  # :class:`.buffer.BufferLayer`
+    core_known: np.ndarray | None = None  # warm: (core points,) bool, placed from the warm attempt
 
 
 def _closest_point_projector(dist):
@@ -549,8 +558,9 @@ def _core_with_layer(c: _Context, core_in, timed, warm=None) -> _Layered:
         )
     core_points, core_hexes, used = _compact(points, hexes[keep])
     core_node_dual = np.flatnonzero(used)
+    core_known = None
     if warm is not None:
-        core_points, _ = _warm_core_points(warm, core_points, core_hexes, core_node_dual, points)
+        core_points, core_known = _warm_core_points(warm, core_points, core_hexes, core_node_dual, points)
 
     project = _closest_point_projector(dist)
     surface = c.surface
@@ -560,7 +570,7 @@ def _core_with_layer(c: _Context, core_in, timed, warm=None) -> _Layered:
         return np.where(hits[0] <= t_max, hits[0], np.inf)
 
     layer = timed("buffer_layer", add_buffer_layer, core_points, core_hexes, project, cast)
-    return _Layered(keep, solids, restrict_report, core_hexes, c.kind[keep], core_node_dual, layer)
+    return _Layered(keep, solids, restrict_report, core_hexes, c.kind[keep], core_node_dual, layer, core_known)
 
 
 def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=None, hand_over=False,
@@ -576,6 +586,9 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
 
     ``warm``: a previous :class:`_Attempt` (a re-cut): nodes it had start where it left them
     (see :func:`_warm_core_points`, :func:`_warm_surface_points`) and the relaxation is skipped (it would undo that optimisation).
+    The optimiser's sweeps then move only the nodes within ``SWEEP_RINGS`` hex rings of the
+    changed ones (new nodes, nodes without a warm position, nodes the untangling moved; none
+    changed: every node); its band sweeps and polish move every node.
 
     ``max_hexes``: raise :class:`_OverCount` instead of optimising when the mesh with its
     buffer layer has more hexes (the count is fixed once the layer is built).
@@ -601,7 +614,7 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
         relaxed = timed("relax", relax_outer_layers, layer.points, layer.hexes, layer.surface_nodes, surface_quads,
                         project)
     else:
-        relaxed, _ = _warm_surface_points(warm, layer, core_node_dual)
+        relaxed, surface_known = _warm_surface_points(warm, layer, core_node_dual)
     tri_normals = surface.triangle_normals
 
     def closest_with_normal(p):
@@ -612,6 +625,11 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
         "untangle", untangle_rounds, relaxed, layer.hexes, layer.surface_nodes, closest_with_normal, cancel=runner.cancel
     )
     options = OptimizeOptions(target_sj=c.settings.quality_target, time_budget=time_budget, seed=c.settings.seed)
+    sweep_nodes = None
+    if warm is not None:
+        changed = np.concatenate([~layered.core_known, ~surface_known]) | np.any(untangled != relaxed, axis=1)
+        if changed.any():
+            sweep_nodes = _grown(changed, layer.hexes, SWEEP_RINGS)
 
     node_grid = _node_grid(c.points_q, core_node_dual, layer.partner)
 
@@ -631,6 +649,7 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
             progress=lambda f, m: runner.step(opt_stage, f, m),
             cancel=runner.cancel,
             after_cycle=spots_across_levels if hand_over else None,
+            sweep_nodes=sweep_nodes,
         )
 
     new_points, opt_report = timed("optimise", run_opt)
@@ -653,6 +672,14 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
         optimisation=opt_report,
         context=c,
     )
+
+
+def _grown(nodes, hexes, rings):
+    """The node mask ``nodes`` grown by ``rings`` rings of the hexes ``hexes`` (H, 8)."""
+    out = nodes.copy()
+    for _ in range(rings):
+        out[hexes[out[hexes].any(axis=1)]] = True
+    return out
 
 
 def _warm_core_points(warm: _Attempt, core_points, core_hexes, core_node_dual, dual_points):

@@ -46,7 +46,7 @@ class GlobalSweep:
         self.opt = opt
         o = opt.o
         if untangling:
-            act = opt.active_vertices(opt.sj <= o.untangle_sj, rings=2)
+            act = opt.active_vertices(opt.sj <= o.untangle_sj, rings=2, everywhere=True)
             self.er_cap = UNTANGLE_ER_FACTOR * o.max_edge_ratio
         else:
             mask = opt.sj < opt.t_obj

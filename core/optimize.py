@@ -326,7 +326,7 @@ class _Batch:
 # --------------------------------------------------------------------------------------------
 
 class _Optimizer:
-    def __init__(self, points, hexes, surface, project, fixed, options, cancel, clock):
+    def __init__(self, points, hexes, surface, project, fixed, options, cancel, clock, sweep_nodes=None):
         self.o = options
         self.clock = clock
         self.wall_guard = False
@@ -337,6 +337,8 @@ class _Optimizer:
         self.cancel = cancel
         self.topo = _Topology(hexes, len(points), surface)
         self.movable = self.topo.used & ~fixed
+        # the nodes the sweeps move (the band sweeps and the polish move every movable node)
+        self.sweep_movable = self.movable if sweep_nodes is None else self.movable & sweep_nodes
         self.alpha = np.full(len(points), _ALPHA0)
         self.rng = np.random.default_rng(options.seed)
         # the sweeps' share of the time budget (the rest is kept for the max-min polish)
@@ -427,15 +429,16 @@ class _Optimizer:
         n[ok] = P[verts[ok]] - mean[ok] / sw[ok, None]
         return unit_rows(n)
 
-    def active_vertices(self, hex_mask, rings=0):
-        """Movable nodes of the masked hexes, grown by ``rings`` hex rings."""
+    def active_vertices(self, hex_mask, rings=0, everywhere=False):
+        """Movable nodes of the masked hexes, grown by ``rings`` hex rings; only those the
+        sweeps may move (``sweep_nodes``) unless ``everywhere``."""
         hx = np.flatnonzero(hex_mask)
         if len(hx) == 0:
             return np.zeros(0, dtype=np.int64)
         v = unique(self.hexes[hx].ravel())
         for _ in range(rings):
             v = unique(self.hexes[self.topo.hexes_of(v)].ravel())
-        return v[self.movable[v]]
+        return v[(self.movable if everywhere else self.sweep_movable)[v]]
 
     # -- vertex sweeps -----------------------------------------------------------------------
 
@@ -639,7 +642,7 @@ class _Optimizer:
                 limit = min(limit, (float(self.sj[ok].min()) if ok.any() else 0.0) + band)
             mask = self.sj < limit
         moved = 0
-        for cls in self._colour(self.active_vertices(mask)):
+        for cls in self._colour(self.active_vertices(mask, everywhere=untangling or band is not None)):
             if not self.poll():
                 break
             moved += self.ascent_batch(cls)
@@ -731,7 +734,7 @@ class _Optimizer:
         if self._smooth_classes is None:
             cls = []
             for layer in (self.topo.layer2, self.surface):
-                cls += self._colour(np.flatnonzero(layer & self.movable))
+                cls += self._colour(np.flatnonzero(layer & self.sweep_movable))
             self._smooth_classes = cls
         floor = max(self.o.target_sj, float(self.sj.min()))
         moved = 0
@@ -773,7 +776,7 @@ def _as_mask(x, n, name):
 
 
 def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None, fixed=None,
-                  progress=None, cancel=None, clock=None, after_cycle=None):
+                  progress=None, cancel=None, clock=None, after_cycle=None, sweep_nodes=None):
     """Raise the min scaled Jacobian of a hex mesh; returns ``(new_points, report)``.
 
     Parameters
@@ -797,6 +800,9 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
         followed by another one; true ends the run with
         ``"handed over"`` (the final stage then refines the octree at the low spots, which
         further cycles cannot change, see :mod:`core.spot_refinement`).
+    sweep_nodes : (V,) bool or None: the global, full vertex and Laplacian sweeps move only
+        these nodes (a warm start whose changes are local); the band vertex sweeps and the
+        polish still move every movable node. ``None``: all.
 
     Returns
     -------
@@ -828,6 +834,7 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
     n = len(P)
     surface = _as_mask(surface_nodes, n, "surface_nodes")
     fix = _as_mask(fixed, n, "fixed")
+    region = None if sweep_nodes is None else _as_mask(sweep_nodes, n, "sweep_nodes")
     if project is None:
         fix = fix | surface  # nothing could keep them on the surface: leave them in place
     if cancel is not None and cancel():
@@ -835,12 +842,12 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
 
     clock = clock if clock is not None else _wc.WorkClock()
     with _wc.running(clock):
-        return _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cycle)
+        return _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cycle, region)
 
 
-def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cycle=None):
+def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cycle=None, sweep_nodes=None):
     """The driver of :func:`optimize_mesh` (inputs validated, ``clock`` active)."""
-    opt = _Optimizer(P, hx, surface, project, fix, o, cancel, clock)
+    opt = _Optimizer(P, hx, surface, project, fix, o, cancel, clock, sweep_nodes)
     target = o.target_sj
 
     def state():

@@ -191,6 +191,29 @@ def test_vertex_sweeps_alone_untangle_the_grid():
     assert_report_consistent(rep, new, hexes, opts.target_sj)
 
 
+@pytest.mark.parametrize("global_iterations", [0, 3])
+def test_sweeps_move_only_the_sweep_nodes(global_iterations):
+    # one half of the grid strongly distorted (A), the other mildly (B, its hexes above the
+    # band of the minimum): restricted to A, neither the global nor the vertex sweeps touch B
+    pts, hexes, boundary = grid(8)
+    rng = np.random.default_rng(2)
+    a = ~boundary & (pts[:, 0] < 3.5)
+    b = ~boundary & (pts[:, 0] > 4.5)
+    pts = pts.copy()
+    pts[a] += rng.uniform(-0.33, 0.33, size=(int(a.sum()), 3))
+    pts[b] += rng.uniform(-0.15, 0.15, size=(int(b.sum()), 3))
+    opts = OptimizeOptions(target_sj=0.95, max_sweeps=1, global_iterations=global_iterations, polish=False)
+    free, _ = optimize_mesh(pts, hexes, None, None, opts, fixed=boundary)
+    assert np.count_nonzero(np.any(free[b] != pts[b], axis=1)) > 50  # B moves when allowed to
+    held, rep = optimize_mesh(pts, hexes, None, None, opts, fixed=boundary, sweep_nodes=a)
+    assert np.array_equal(held[b], pts[b])
+    assert np.count_nonzero(np.any(held[a] != pts[a], axis=1)) > 100
+    assert rep["min_sj_after"] > rep["min_sj_before"]
+    everywhere, _ = optimize_mesh(pts, hexes, None, None, opts, fixed=boundary,
+                                  sweep_nodes=np.ones(len(pts), dtype=bool))
+    assert np.array_equal(everywhere, free)
+
+
 def test_input_arrays_are_not_modified_and_unused_nodes_stay():
     pts, hexes, boundary = perturbed_grid()
     pts = np.vstack([pts, [[100.0, 100.0, 100.0]]])  # an unused node
@@ -428,5 +451,7 @@ def test_bad_arguments_are_rejected():
         optimize_mesh(pts, hexes[:, :6])
     with pytest.raises(ValueError):
         optimize_mesh(pts, hexes, surface_nodes=np.zeros(3, dtype=bool))
+    with pytest.raises(ValueError):
+        optimize_mesh(pts, hexes, sweep_nodes=np.zeros(3, dtype=bool))
     with pytest.raises(ValueError):
         optimize_mesh(pts, hexes, options=OptimizeOptions(patience=0))
