@@ -83,13 +83,26 @@ def test_recut_additions_fill_next_to_the_worst_buffer_hex():
 def assert_best_attempt_kept(result):
     """Every kept attempt (re-cut, refinement, resumed optimisation) raised the minimum, and
     the mesh returned is the last kept one (or the first mesh), at least as good as any
-    rejected attempt. Returns the attempts."""
+    rejected attempt. The attempts of a branch follow the attempt that started it (``branch``
+    set) and their ``kept`` is relative to the branch's own best mesh: a kept top-level
+    attempt reached the best of its own minimum and its branch's kept ones. Returns the
+    attempts."""
     attempts = result.report["final"]["attempts"]
     final_sj = float(result.cell_data["scaled_jacobian"].min())
-    kept = [a["min_sj"] for a in attempts if a["kept"]]
-    assert kept == sorted(kept) and len(set(kept)) == len(kept)
-    if kept:
-        assert np.isclose(final_sj, kept[-1])
+    top = [i for i, a in enumerate(attempts) if "branch" not in a] + [len(attempts)]
+    in_hand = None  # min SJ of the mesh kept so far (None: the first optimisation's)
+    for i, end in zip(top[:-1], top[1:]):
+        a, branch = attempts[i], attempts[i + 1:end]
+        branch_kept = [b["min_sj"] for b in branch if b["kept"]]
+        assert branch_kept == sorted(branch_kept) and len(set(branch_kept)) == len(branch_kept)
+        if not a["kept"]:
+            continue
+        reached = max([a["min_sj"]] + branch_kept)
+        if a["kind"] != "fit":  # a fit refinement may cost up to FIT_SJ_ALLOWANCE
+            assert in_hand is None or reached > in_hand, (reached, in_hand)
+        in_hand = reached
+    if in_hand is not None:
+        assert np.isclose(final_sj, in_hand)
         assert any(a["n_hexes"] == result.hexes.shape[0] for a in attempts if a["kept"])
     # (an attempt dropped unoptimised for its hex count has no minimum)
     assert all(a["min_sj"] <= final_sj for a in attempts if not a["kept"] and "skipped" not in a)
