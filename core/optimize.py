@@ -337,7 +337,8 @@ class _Optimizer:
         self.cancel = cancel
         self.topo = _Topology(hexes, len(points), surface)
         self.movable = self.topo.used & ~fixed
-        # the nodes the sweeps move (the band sweeps and the polish move every movable node)
+        # the nodes the quality sweeps move (the band and untangling sweeps and the polish move
+        # every movable node)
         self.sweep_movable = self.movable if sweep_nodes is None else self.movable & sweep_nodes
         self.alpha = np.full(len(points), _ALPHA0)
         self.rng = np.random.default_rng(options.seed)
@@ -800,9 +801,10 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
         followed by another one; true ends the run with
         ``"handed over"`` (the final stage then refines the octree at the low spots, which
         further cycles cannot change, see :mod:`core.spot_refinement`).
-    sweep_nodes : (V,) bool or None: the global, full vertex and Laplacian sweeps move only
-        these nodes (a warm start whose changes are local); the band vertex sweeps and the
-        polish still move every movable node. ``None``: all.
+    sweep_nodes : (V,) bool or None: the quality phase's global, full vertex and Laplacian
+        sweeps move only these nodes (a warm start whose changes are local); the band vertex
+        sweeps, the untangling sweeps and the polish still move every movable node.
+        ``None``: all.
 
     Returns
     -------
