@@ -82,7 +82,7 @@ from .smoothing import relax_outer_layers
 from .solids import solid_of_shell
 from .spot_refinement import coarse_leaves_of_spots, fill_concave_notches, match_points
 from .thickness import cast_rays
-from .topology import hex_components
+from .topology import grown_by_hex_rings, hex_components
 from .unique import unique
 from .untangle import untangle_rounds
 
@@ -629,7 +629,7 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
     if warm is not None:
         changed = np.concatenate([~layered.core_known, ~surface_known]) | np.any(untangled != relaxed, axis=1)
         if changed.any():
-            sweep_nodes = _grown(changed, layer.hexes, SWEEP_RINGS)
+            sweep_nodes = grown_by_hex_rings(changed, layer.hexes, SWEEP_RINGS)
 
     node_grid = _node_grid(c.points_q, core_node_dual, layer.partner)
 
@@ -672,14 +672,6 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
         optimisation=opt_report,
         context=c,
     )
-
-
-def _grown(nodes, hexes, rings):
-    """The node mask ``nodes`` grown by ``rings`` rings of the hexes ``hexes`` (H, 8)."""
-    out = nodes.copy()
-    for _ in range(rings):
-        out[hexes[out[hexes].any(axis=1)]] = True
-    return out
 
 
 def _warm_core_points(warm: _Attempt, core_points, core_hexes, core_node_dual, dual_points):

@@ -205,3 +205,12 @@ def gather_rows(ptr, idx, rows):
     first = np.cumsum(counts) - counts
     pos = np.repeat(starts - first, counts) + np.arange(total, dtype=np.int64)
     return owner, idx[pos], counts
+
+
+def grown_by_hex_rings(nodes: np.ndarray, hexes: np.ndarray, rings: int) -> np.ndarray:
+    """The node mask ``nodes`` (V,) bool grown by ``rings`` rings of the hexes ``hexes``
+    (H, 8): each ring adds every node of a hex that has a node in the mask (a new array)."""
+    out = np.array(nodes, dtype=bool, copy=True)
+    for _ in range(rings):
+        out[hexes[out[hexes].any(axis=1)]] = True
+    return out

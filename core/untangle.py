@@ -27,6 +27,7 @@ from scipy.sparse import csr_matrix
 
 from .parallel import map_blocks
 from .quality import CORNER_FRAME_NODES, scaled_jacobian
+from .topology import grown_by_hex_rings
 from .unique import unique
 
 
@@ -185,16 +186,9 @@ def _tangent_frames(normals):
 
 def active_nodes(hexes, bad_hexes, n_points, rings):
     """Nodes within ``rings`` hex-rings of the bad hexes."""
-    inc = csr_matrix(
-        (np.ones(hexes.size, dtype=np.int8), (np.repeat(np.arange(hexes.shape[0]), 8), hexes.ravel())),
-        shape=(hexes.shape[0], n_points),
-    )
     node = np.zeros(n_points, dtype=bool)
     node[hexes[bad_hexes].ravel()] = True
-    for _ in range(rings):
-        touched = (inc @ node.astype(np.int8)) > 0
-        node[hexes[touched].ravel()] = True
-    return node
+    return grown_by_hex_rings(node, hexes, rings)
 
 
 def untangle_rounds(points, hexes, surface_nodes, closest, fixed=None, rounds=4, cancel=None, **options):

@@ -141,17 +141,3 @@ def test_cancel_during_final_stage_returns_nothing():
         generate(surface, Settings(resolution=12), progress=progress, cancel=cancel)
     # stopped at the first poll after the buffer layer started, within one stage step
     assert stages[-1] == "buffer_layer"
-
-
-def test_a_warm_attempts_sweep_region_grows_by_hex_rings():
-    from core.final import _grown
-
-    # a row of 4 hexes along x: nodes 0..19, hex i on the node columns i and i + 1
-    cols = np.arange(5)[:, None] * 4 + np.arange(4)[None, :]  # 4 nodes per column
-    hexes = np.array([[c[0], n[0], n[1], c[1], c[3], n[3], n[2], c[2]] for c, n in zip(cols[:-1], cols[1:])])
-    start = np.zeros(20, dtype=bool)
-    start[0] = True  # one corner node of the first hex
-    assert np.array_equal(np.flatnonzero(_grown(start, hexes, 0)), [0])
-    assert np.array_equal(np.flatnonzero(_grown(start, hexes, 1)), np.arange(8))
-    assert np.array_equal(np.flatnonzero(_grown(start, hexes, 2)), np.arange(12))
-    assert _grown(start, hexes, 9).all() and start.sum() == 1  # the input mask is not changed

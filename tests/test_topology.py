@@ -28,3 +28,17 @@ def test_group_rows_numbers_the_groups_in_lexicographic_order(case):
     want_group, want_counts = _group_rows_by_unique(rows)
     assert np.array_equal(group, want_group) and np.array_equal(counts, want_counts)
     assert counts.sum() == len(rows) and counts.max() >= 2
+
+
+def test_a_node_mask_grows_by_hex_rings():
+    from core.topology import grown_by_hex_rings
+
+    # a row of 4 hexes along x: nodes 0..19, hex i on the node columns i and i + 1
+    cols = np.arange(5)[:, None] * 4 + np.arange(4)[None, :]  # 4 nodes per column
+    hexes = np.array([[c[0], n[0], n[1], c[1], c[3], n[3], n[2], c[2]] for c, n in zip(cols[:-1], cols[1:])])
+    start = np.zeros(20, dtype=bool)
+    start[0] = True  # one corner node of the first hex
+    assert np.array_equal(np.flatnonzero(grown_by_hex_rings(start, hexes, 0)), [0])
+    assert np.array_equal(np.flatnonzero(grown_by_hex_rings(start, hexes, 1)), np.arange(8))
+    assert np.array_equal(np.flatnonzero(grown_by_hex_rings(start, hexes, 2)), np.arange(12))
+    assert grown_by_hex_rings(start, hexes, 9).all() and start.sum() == 1  # the input is not changed
