@@ -21,12 +21,21 @@ changed signature), it calls linprog itself from then on.
 
 Problem form (the polish's): minimise ``c @ x`` subject to ``A_ub @ x <= b_ub`` and
 ``bounds[:, 0] <= x <= bounds[:, 1]``; ``A_ub`` a scipy sparse matrix, ``bounds`` (n, 2).
+
+Block-separable LPs (the polish's clusters share no variable and no row) can be solved one
+block at a time with :func:`solve_ipm_blocks`, the blocks in parallel threads (HiGHS releases
+the GIL while it runs: four recorded LPs took 24.7 s one after the other and 13.0 s two at a
+time on the 2-core machine, scipy 1.17.1; 28.7 / 14.6 s with 1.15.3). Each block's solution
+depends only on that block, so the thread count never changes the result.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import linprog
+from scipy.sparse import csr_matrix
+
+from .parallel import map_blocks
 
 try:  # scipy's own HiGHS bindings and input parsing (private: checked, else linprog)
     from scipy.optimize._highspy import _core as _highs
@@ -58,6 +67,60 @@ def solve_ipm(c, A_ub, b_ub, bounds, maxiter, time_limit):
     res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs-ipm",
                   options={"maxiter": maxiter, "time_limit": time_limit})
     return (res.x if res.status == 0 else None), int(getattr(res, "nit", 0) or 0)
+
+
+def solve_ipm_blocks(c, A_ub, b_ub, bounds, col_block, n_blocks, maxiter, time_limit):
+    """Solve a block-separable LP block by block: ``(x, solved, work)``.
+
+    ``col_block`` (n,) int in ``[0, n_blocks)``: the block of every variable. A row belongs to
+    the block of its variables (every row's non-zeros must lie in one block, else ValueError;
+    a row without one goes with block 0). Each block is the LP of its rows and columns, solved
+    as :func:`solve_ipm` solves a whole LP, the blocks in parallel threads
+    (:func:`.parallel.map_blocks`). ``x`` (n,): the blocks' solutions, 0 in a block that has
+    none; ``solved`` (n_blocks,) bool: which blocks have one (an empty block has, trivially);
+    ``work``: the sum over the blocks of their non-zeros times ``max(iterations, 1)`` (the
+    work clock's LP size). One block: :func:`solve_ipm` on the arguments as given.
+    """
+    n = len(c)
+    col_block = np.asarray(col_block, dtype=np.int64)
+    bounds = np.asarray(bounds, dtype=np.float64)
+    if col_block.shape != (n,) or (n and (col_block.min() < 0 or col_block.max() >= n_blocks)):
+        raise ValueError(f"col_block must be ({n},) ints in [0, {n_blocks})")
+    if n_blocks == 1:
+        x, nit = solve_ipm(c, A_ub, b_ub, bounds, maxiter, time_limit)
+        solved = x is not None
+        return (x if solved else np.zeros(n)), np.array([solved]), A_ub.nnz * max(nit, 1)
+    A = csr_matrix(A_ub, copy=True)
+    A.sum_duplicates()
+    A.eliminate_zeros()
+    row_of_entry = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
+    row_block = np.zeros(A.shape[0], dtype=np.int64)
+    has = np.diff(A.indptr) > 0
+    row_block[has] = col_block[A.indices[A.indptr[:-1][has]]]
+    if np.any(col_block[A.indices] != row_block[row_of_entry]):
+        raise ValueError("the LP is not separable by col_block: a row spans two blocks")
+    cols = [np.flatnonzero(col_block == k) for k in range(n_blocks)]
+    rows = [np.flatnonzero(row_block == k) for k in range(n_blocks)]
+    c = np.asarray(c, dtype=np.float64)
+    b_ub = np.asarray(b_ub, dtype=np.float64)
+
+    def solve(sl):
+        k = sl.start
+        if len(cols[k]) == 0:  # only rows without a variable: 0 <= b
+            return np.zeros(0), bool(np.all(b_ub[rows[k]] >= 0)), 0
+        Ak = A[rows[k]][:, cols[k]]
+        xk, nit = solve_ipm(c[cols[k]], Ak, b_ub[rows[k]], bounds[cols[k]], maxiter, time_limit)
+        return xk, xk is not None, Ak.nnz * max(nit, 1)
+
+    x = np.zeros(n)
+    solved = np.zeros(n_blocks, dtype=bool)
+    work = 0
+    for k, (xk, ok, w) in enumerate(map_blocks(solve, n_blocks, 1)):
+        solved[k] = ok
+        work += w
+        if ok:
+            x[cols[k]] = xk
+    return x, solved, work
 
 
 def highs_model(c, A_ub, b_ub, bounds):

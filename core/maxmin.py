@@ -10,14 +10,16 @@ max-min problem exactly, over every node of the hexes near the minimum at once::
                                                         affected hex) with SJ_f < min + delta_c
                 |dx_i| <= r h_i  (per component)        trust region, h_i = local edge length
 
-(HiGHS interior point, solved as ``scipy.optimize.linprog`` solves it: :mod:`.lp`). The variables are the displacements of the nodes of
+(HiGHS interior point, solved as ``scipy.optimize.linprog`` solves it: :mod:`.lp`; a big LP
+as up to ``LP_GROUPS`` separate ones in parallel threads, see below). The variables are the displacements of the nodes of
 the hexes with SJ < min + ``delta``: three per interior node, two (tangent-plane coordinates,
 then projected back onto the surface) per surface node.
 
 The low hexes usually sit in several separate spots. The nodes are split into *clusters*
 (two nodes are in one cluster when some hex holds both), so clusters share no hex. Each cluster
 gets its own ``t_k`` (the LP maximises ``sum_k t_k``, which is block-separable: every cluster
-reaches its own first-order optimum), its own trust radius (kept per node, a cluster uses the
+reaches its own first-order optimum, so groups of clusters are solved as separate LPs, a group
+whose LP has no solution counting as one failure that shrinks its clusters' radii), its own trust radius (kept per node, a cluster uses the
 smallest of its nodes') and its own decision: a cluster's step is kept only if, evaluated
 exactly, the minimum SJ of its hexes rises and none of its hexes' edge ratios exceeds
 ``max(old ratio, edge_ratio_cap)``. A cluster that rejects the full step tries 1/2 and then
@@ -54,7 +56,7 @@ from scipy.sparse.csgraph import connected_components
 from . import quality as _quality
 from . import workclock as _wc
 from .errors import CancelledError
-from .lp import solve_ipm
+from .lp import solve_ipm_blocks
 from .topology import csr_pairs, gather_rows
 from .unique import unique
 
@@ -76,6 +78,16 @@ LP_TIME_LIMIT = 60.0
 #: SJ rows per LP: beyond them only the worst clusters enter (HiGHS' interior point takes about
 #: 0.4 s for 9,000 rows, 5 s per LP for the 147 clusters of bumpy_torus at 211k hexes).
 MAX_ROWS = 6000
+#: The clusters of one LP are solved as up to ``LP_GROUPS`` separate LPs (groups of clusters
+#: with about equal SJ rows, at least ``LP_GROUP_ROWS`` each), in parallel threads
+#: (:func:`.lp.solve_ipm_blocks`; the LP is block-separable by cluster, so each group reaches
+#: the same first-order optimum as in the joint LP). The grouping depends on the LP only,
+#: never on the thread count. Measured on 30 recorded LPs of bumpy_torus at the authors'
+#: count (about 7,000 rows each), one after the other: one LP 12.6 s, two groups 11.1 s, four
+#: 10.5 s, eight 10.7 s (fewer interior-point iterations per group); the same objectives to
+#: 2e-11. On 60 of the bunny (600-15,000 rows): 4.4 s joint, 4.1 s in four groups.
+LP_GROUPS = 4
+LP_GROUP_ROWS = 1500
 
 
 def _tangent_bases(normals):
@@ -189,6 +201,22 @@ def _worst_clusters(sj, nodes, affected, node_cl, hex_cl, r_cl, frame_sj, row_li
     live = np.zeros(n_cl, dtype=bool)
     live[order[fits]] = True
     return _keep_clusters(live, nodes, affected, node_cl, hex_cl, r_cl, frame_sj)
+
+
+def lp_groups(rows_per_cluster, n_groups):
+    """``(k,)`` group of each cluster: clusters by decreasing row count dealt to ``n_groups``
+    groups back and forth (0, 1, .., n-1, n-1, .., 0, 0, ..), so the groups' rows are about equal;
+    ties in the order of the clusters."""
+    order = np.argsort(-np.asarray(rows_per_cluster), kind="stable")
+    turn = np.arange(len(order)) % (2 * n_groups)
+    group = np.empty(len(order), dtype=np.int64)
+    group[order] = np.where(turn < n_groups, turn, 2 * n_groups - 1 - turn)
+    return group
+
+
+def lp_group_count(n_rows, n_clusters):
+    """Groups an LP of ``n_rows`` SJ rows over ``n_clusters`` clusters is solved in."""
+    return int(max(1, min(LP_GROUPS, n_rows // LP_GROUP_ROWS, n_clusters)))
 
 
 def next_radius(radius, fraction, kept, over_soft, max_radius):
@@ -369,10 +397,15 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         c = np.zeros(n_cols)
         c[n_x:] = -1.0
         # interior point: HiGHS' dual simplex was seen cycling on these degenerate LPs
-        x, nit = solve_ipm(c, A, b, bounds, LP_MAX_ITERATIONS, LP_TIME_LIMIT)
-        _wc.charged("lp", A.nnz * max(nit, 1), time.perf_counter() - t_lp)
-        if x is None:
-            report["lp_failures"] += 1
+        n_groups = lp_group_count(n_rows, n_cl)
+        cl_group = lp_groups(np.bincount(hex_cl[rows_hex], minlength=n_cl), n_groups)
+        col_cl = np.concatenate([np.repeat(node_cl, n_var), np.arange(n_cl)])
+        x, solved, work = solve_ipm_blocks(c, A, b, bounds, cl_group[col_cl], n_groups,
+                                           LP_MAX_ITERATIONS, LP_TIME_LIMIT)
+        _wc.charged("lp", work, time.perf_counter() - t_lp)
+        report["lp_failures"] += int(np.count_nonzero(~solved))
+        failed = ~solved[cl_group]  # per cluster: its group's LP has no solution (its step is 0)
+        if failed.all():
             node_radius[nodes] *= SHRINK
             continue
         y = x[:n_x]
@@ -386,7 +419,7 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         P[nodes], sj_keep, er_keep, fraction, cap_hit = _shortened_steps(
             P, nodes, before, dx, on_s, project, HA, hex_cl, node_cl, min_old, sj[affected], er[affected],
             edge_ratio_cap)
-        ok = fraction > 0
+        ok = (fraction > 0) & ~failed
         soft_change = (np.bincount(hex_cl, er_keep > edge_ratio_soft, minlength=n_cl)
                        - np.bincount(hex_cl, er[affected] > edge_ratio_soft, minlength=n_cl)).astype(np.int64)
         # the count above the soft ratio may not pass its limit: clusters that add to it go
@@ -399,14 +432,15 @@ def polish_min_sj(points, hexes, movable, surface, project, normals, *, edge_rat
         over_soft = adds & ~ok
         report["accepted"] += int(ok.sum())
         report["accepted_shortened"] += int((ok & (fraction < 1.0)).sum())
-        report["rejected_edge_ratio"] += int((over_soft | (cap_hit & ~ok)).sum())
-        report["rejected_min"] += int((~ok & ~cap_hit & ~over_soft).sum())
+        report["rejected_edge_ratio"] += int(((over_soft | (cap_hit & ~ok)) & ~failed).sum())
+        report["rejected_min"] += int((~ok & ~cap_hit & ~over_soft & ~failed).sum())
         keep_node = ok[node_cl]
         keep_hex = ok[hex_cl]
         P[nodes[~keep_node]] = before[~keep_node]  # rejected clusters go back
         sj[affected[keep_hex]] = sj_keep[keep_hex]
         er[affected[keep_hex]] = er_keep[keep_hex]
         n_soft += int(soft_change[ok].sum())
-        node_radius[nodes] = next_radius(r_cl, fraction, ok, over_soft, max_radius)[node_cl]
+        node_radius[nodes] = np.where(failed, r_cl * SHRINK,
+                                      next_radius(r_cl, fraction, ok, over_soft, max_radius))[node_cl]
     report.update(min_sj_after=float(sj.min()), seconds=round(time.perf_counter() - t0, 4), stop_reason=stop)
     return P, report

@@ -6,7 +6,6 @@ from scipy.optimize import linprog
 from scipy.sparse import csr_matrix, random as sparse_random
 
 from core import lp as core_lp
-from core import maxmin
 from core.maxmin import polish_min_sj
 from test_maxmin import no_normals, valid_perturbed_grid
 
@@ -28,7 +27,7 @@ def recorded_polish_lps(monkeypatch):
         lps.append((c.copy(), A.copy(), b.copy(), bounds.copy()))
         return solve(c, A, b, bounds, maxiter, time_limit)
 
-    monkeypatch.setattr(maxmin, "solve_ipm", record)
+    monkeypatch.setattr(core_lp, "solve_ipm", record)
     pts, hexes, boundary = valid_perturbed_grid()
     polish_min_sj(pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals, max_iterations=6)
     monkeypatch.undo()
@@ -150,3 +149,4 @@ def test_bindings_that_fail_hand_over_to_linprog(monkeypatch):
     x_ref, nit_ref = linprog_result(c, A, b, bounds)
     assert np.array_equal(x, x_ref) and nit == nit_ref
     assert core_lp._DIRECT is False  # and it stays with linprog
+

@@ -251,3 +251,85 @@ def test_trust_radius_follows_the_step_that_was_kept():
     # fraction tried; a good step turned away by the soft edge-ratio limit halves (never grows)
     assert out == pytest.approx([min(0.1 * GROW, 0.12), 0.05, 0.1 * STEP_FRACTIONS[-1] * SHRINK, 0.1 * SHRINK,
                                  min(0.1 * GROW, 0.12)])
+
+
+def test_lp_groups_deal_the_clusters_into_groups_of_about_equal_rows():
+    from core.maxmin import lp_group_count, lp_groups
+
+    rows = np.array([5, 40, 9, 33, 1, 12, 7, 30])
+    g = lp_groups(rows, 3)
+    assert sorted(set(g.tolist())) == [0, 1, 2]
+    sums = np.bincount(g, rows, minlength=3)
+    assert sums.max() - sums.min() <= rows.max() // 2, sums
+    assert np.array_equal(lp_groups(rows, 3), g)  # the same dealing every time
+    assert np.all(lp_groups(rows, 1) == 0)
+    assert lp_group_count(100, 5) == 1  # small LPs stay whole
+    assert lp_group_count(100_000, 2) == 2  # never more groups than clusters
+    assert lp_group_count(100_000, 300) == 4  # at most LP_GROUPS
+
+
+def two_dented_spots():
+    pts, hexes, boundary = grid(8)
+    pts = pts.copy()
+    spots = [np.flatnonzero(np.all(pts == c, axis=1))[0] for c in ((2.0, 2.0, 2.0), (6.0, 6.0, 6.0))]
+    pts[spots[0]] += (0.35, 0.3, -0.3)
+    pts[spots[1]] += (-0.3, 0.34, 0.3)
+    around = [np.flatnonzero(np.any(hexes == s, axis=1)) for s in spots]
+    return pts, hexes, boundary, around
+
+
+def test_clusters_in_separate_lps_get_fixed_the_same_on_any_thread_count(monkeypatch):
+    from core import maxmin
+
+    pts, hexes, boundary, around = two_dented_spots()
+    args = (pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals)
+    calls = []
+    solve = maxmin.solve_ipm_blocks
+
+    def counted(*a):
+        calls.append(a[5])  # n_blocks
+        return solve(*a)
+
+    monkeypatch.setattr(maxmin, "solve_ipm_blocks", counted)
+    monkeypatch.setattr(maxmin, "LP_GROUP_ROWS", 1)  # these small LPs split too: one per cluster
+    outs = []
+    for threads in ("1", "2"):
+        monkeypatch.setenv("HEXMESH_THREADS", threads)
+        out, rep = polish_min_sj(*args, max_iterations=10)
+        outs.append(out)
+        sj = scaled_jacobian(out, hexes)
+        for a in around:
+            assert sj[a].min() > 0.9, sj[a].min()
+    assert calls[0] == 2  # both spots in the band: two clusters, two LPs
+    assert np.array_equal(outs[0], outs[1])
+
+
+def test_a_group_without_an_lp_solution_leaves_its_cluster_where_it_was(monkeypatch):
+    from core import maxmin
+
+    pts, hexes, boundary, around = two_dented_spots()
+    args = (pts, hexes, ~boundary, np.zeros(len(pts), bool), None, no_normals)
+    solve = maxmin.solve_ipm_blocks
+    monkeypatch.setattr(maxmin, "LP_GROUP_ROWS", 1)
+
+    def moved(out):
+        return [not np.array_equal(out[np.unique(hexes[a])], pts[np.unique(hexes[a])]) for a in around]
+
+    out, rep = polish_min_sj(*args, max_iterations=1)  # one LP iteration moves both spots
+    assert moved(out) == [True, True] and rep["lp_failures"] == 0
+
+    def second_group_fails(c, A, b, bounds, col_block, n_blocks, *rest):
+        x, solved, work = solve(c, A, b, bounds, col_block, n_blocks, *rest)
+        assert n_blocks == 2
+        x[col_block == 1] = 0.0
+        solved[1] = False
+        return x, solved, work
+
+    monkeypatch.setattr(maxmin, "solve_ipm_blocks", second_group_fails)
+    out, rep = polish_min_sj(*args, max_iterations=1)
+    assert sorted(moved(out)) == [False, True]  # the failed group's spot untouched
+    sj0, sj = scaled_jacobian(pts, hexes), scaled_jacobian(out, hexes)
+    fixed, stuck = (around[k] for k in np.argsort(moved(out))[::-1])
+    assert sj[fixed].min() > sj0[fixed].min() + 0.1
+    assert np.array_equal(sj[stuck], sj0[stuck])
+    assert rep["lp_failures"] == 1 and rep["accepted"] == 1 and rep["rejected_min"] == 0
