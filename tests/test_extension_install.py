@@ -150,6 +150,13 @@ def test_install_uses_the_bundled_scipy(phases):
 
 
 @needs_bpy
+def test_the_bundled_scipy_solves_the_polish_lps_on_two_threads(phases):
+    result = _ok(phases, "install")
+    lps = [c for c in result["checks"] if c["name"] == "polish LPs on two threads (HiGHS)"]
+    assert len(lps) == 1 and lps[0]["ok"] and lps[0]["detail"].startswith("10 of 10 "), lps
+
+
+@needs_bpy
 def test_installed_addon_meshes_a_sphere(phases):
     result = _ok(phases, "install")
     final = result["meshes"]["operator final"]

@@ -190,16 +190,23 @@ def test_progress_never_goes_back_and_the_polish_comes_last():
     assert polish and all("sweep" in m for _, m in seen[:polish[0]]) and fractions[-1] == 1.0
 
 
-def test_separate_bad_spots_are_independent_clusters_and_both_get_fixed():
-    # two dented nodes four cells apart share no hex: two clusters, each with its own LP
-    # variable block, trust radius and acceptance, so both spots end near the perfect cube
+def two_dented_spots():
+    """A grid of 8^3 unit cubes with two nodes dented four cells apart: ``(points, hexes,
+    boundary, around)``, ``around`` the hexes of each dented node."""
     pts, hexes, boundary = grid(8)
     pts = pts.copy()
     spots = [np.flatnonzero(np.all(pts == c, axis=1))[0] for c in ((2.0, 2.0, 2.0), (6.0, 6.0, 6.0))]
     pts[spots[0]] += (0.35, 0.3, -0.3)
     pts[spots[1]] += (-0.3, 0.34, 0.3)
-    sj0 = scaled_jacobian(pts, hexes)
     around = [np.flatnonzero(np.any(hexes == s, axis=1)) for s in spots]
+    return pts, hexes, boundary, around
+
+
+def test_separate_bad_spots_are_independent_clusters_and_both_get_fixed():
+    # two dented nodes four cells apart share no hex: two clusters, each with its own LP
+    # variable block, trust radius and acceptance, so both spots end near the perfect cube
+    pts, hexes, boundary, around = two_dented_spots()
+    sj0 = scaled_jacobian(pts, hexes)
     assert abs(sj0[around[0]].min() - sj0[around[1]].min()) < 0.03  # both in the LP's band
     # (30 iterations: both spots are at 0.999 after 20; near the perfect grid every hex enters
     # the band and the LPs get slow and degenerate)
@@ -266,16 +273,6 @@ def test_lp_groups_deal_the_clusters_into_groups_of_about_equal_rows():
     assert lp_group_count(100, 5) == 1  # small LPs stay whole
     assert lp_group_count(100_000, 2) == 2  # never more groups than clusters
     assert lp_group_count(100_000, 300) == 4  # at most LP_GROUPS
-
-
-def two_dented_spots():
-    pts, hexes, boundary = grid(8)
-    pts = pts.copy()
-    spots = [np.flatnonzero(np.all(pts == c, axis=1))[0] for c in ((2.0, 2.0, 2.0), (6.0, 6.0, 6.0))]
-    pts[spots[0]] += (0.35, 0.3, -0.3)
-    pts[spots[1]] += (-0.3, 0.34, 0.3)
-    around = [np.flatnonzero(np.any(hexes == s, axis=1)) for s in spots]
-    return pts, hexes, boundary, around
 
 
 def test_clusters_in_separate_lps_get_fixed_the_same_on_any_thread_count(monkeypatch):

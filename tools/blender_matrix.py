@@ -17,7 +17,9 @@ checks, in two fresh processes:
    ``<user>/extensions/.local/lib/pythonX.Y/site-packages``; numpy is Blender's (not bundled);
    a UV sphere is meshed with ``hexmesh.generate`` (final stage) and with the Python API
    (``api.mesh_object``, dual stage), and ``blender --command hexmesh`` (``cli_command.run``)
-   meshes a file: counts, 6 faces per hex, min scaled Jacobian > 0;
+   meshes a file: counts, 6 faces per hex, min scaled Jacobian > 0; the polish's block LPs
+   (``core.lp.solve_ipm_blocks``) run on two threads with the bundled scipy's HiGHS ten times,
+   each time the one-thread solution bit for bit;
 2. *restart*: a normal Python (venv site-packages visible, scipy included where installed):
    Blender puts the extension site-packages before them on ``sys.path`` at start-up, the
    installed add-on enables (``addon_utils.enable``: the bpy module reads no saved
@@ -224,7 +226,36 @@ def _inside_blender(args, user, result, note):
         code = cli.run([str(src_file), "-o", str(out_file), "--stage", "dual", "--resolution", "8", "-q"])
         wrote = out_file.stat().st_size if out_file.exists() else 0
         note("blender --command hexmesh (cli_command.run)", code == 0 and wrote > 1000, f"exit {code}, {wrote} bytes")
+        _threaded_lps(importlib.import_module(PACKAGE + ".core.lp"), note)
     return 0
+
+
+def _threaded_lps(lp, note, rounds=10):
+    """The polish's block LPs (``core.lp.solve_ipm_blocks``) with the bundled scipy's HiGHS on
+    two threads, ``rounds`` times: every block solved, the one-thread solution bit for bit."""
+    import numpy
+    from scipy.sparse import block_diag, random as sparse_random
+
+    n_blocks, rows, cols = 4, 400, 200
+    A = block_diag([sparse_random(rows, cols, density=0.05, random_state=k) for k in range(n_blocks)], format="csr")
+    rng = numpy.random.default_rng(0)
+    c, b = rng.normal(size=A.shape[1]), rng.uniform(0.1, 1.0, A.shape[0])
+    bounds = numpy.tile([-1.0, 1.0], (A.shape[1], 1))
+    col_block = numpy.repeat(numpy.arange(n_blocks), cols)
+    before = os.environ.get("HEXMESH_THREADS")
+    try:
+        os.environ["HEXMESH_THREADS"] = "1"
+        x1, solved1, _ = lp.solve_ipm_blocks(c, A, b, bounds, col_block, n_blocks, 200, 60.0)
+        os.environ["HEXMESH_THREADS"] = "2"
+        same = [numpy.array_equal(lp.solve_ipm_blocks(c, A, b, bounds, col_block, n_blocks, 200, 60.0)[0], x1)
+                for _ in range(rounds)]
+    finally:
+        if before is None:
+            os.environ.pop("HEXMESH_THREADS", None)
+        else:
+            os.environ["HEXMESH_THREADS"] = before
+    note("polish LPs on two threads (HiGHS)", bool(solved1.all()) and all(same),
+         f"{sum(same)} of {rounds} threaded runs as on one thread")
 
 
 # ---------------------------------------------------------------------------------------------
