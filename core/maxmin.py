@@ -11,18 +11,18 @@ max-min problem exactly, over every node of the hexes near the minimum at once::
                 |dx_i| <= r h_i  (per component)        trust region, h_i = local edge length
 
 (HiGHS interior point, solved as ``scipy.optimize.linprog`` solves it: :mod:`.lp`; a big LP
-as up to ``LP_GROUPS`` separate ones in parallel threads, see below). The variables are the displacements of the nodes of
-the hexes with SJ < min + ``delta``: three per interior node, two (tangent-plane coordinates,
-then projected back onto the surface) per surface node.
+as up to ``LP_GROUPS`` separate ones in parallel threads, see below). The variables are the
+displacements of the nodes of the hexes with SJ < min + ``delta``: three per interior node,
+two (tangent-plane coordinates, then projected back onto the surface) per surface node.
 
 The low hexes usually sit in several separate spots. The nodes are split into *clusters*
 (two nodes are in one cluster when some hex holds both), so clusters share no hex. Each cluster
 gets its own ``t_k`` (the LP maximises ``sum_k t_k``, which is block-separable: every cluster
 reaches its own first-order optimum, so groups of clusters are solved as separate LPs, a group
-whose LP has no solution counting as one failure that shrinks its clusters' radii), its own trust radius (kept per node, a cluster uses the
-smallest of its nodes') and its own decision: a cluster's step is kept only if, evaluated
-exactly, the minimum SJ of its hexes rises and none of its hexes' edge ratios exceeds
-``max(old ratio, edge_ratio_cap)``. A cluster that rejects the full step tries 1/2 and then
+whose LP has no solution counting as one failure that shrinks its clusters' radii), its own
+trust radius (kept per node, a cluster uses the smallest of its nodes') and its own decision:
+a cluster's step is kept only if, evaluated exactly, the minimum SJ of its hexes rises and
+none of its hexes' edge ratios exceeds ``max(old ratio, edge_ratio_cap)``. A cluster that rejects the full step tries 1/2 and then
 1/4 of it in the same iteration (``STEP_FRACTIONS``: a few SJ evaluations of its hexes instead
 of another LP); its radius grows by 1.5 after a full step, becomes the fraction that worked
 after a shortened one, and drops to 1/8 when none worked; clusters whose radius falls below
