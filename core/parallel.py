@@ -8,6 +8,9 @@ the quality kernels (about 30 small numpy calls per block of 2,048 hexes) got sl
 0.71 s (the threads queue for the GIL between calls), and the untangling energy on two blocks
 0.58 -> 0.64 s: those stay in one thread (quality) or use threads only from four blocks on.
 
+The max-min polish's LP groups go through :func:`map_blocks` too (one block per group,
+:func:`.lp.solve_ipm_blocks`; HiGHS releases the GIL while it solves).
+
 Every block writes its own slice of the output, and whatever a caller sums over blocks it
 sums in block order after they are done, so the result is bit for bit the one a single
 thread computes: the thread count changes the wall time, never the mesh.

@@ -58,7 +58,10 @@ COSTS = {
     "hexes": (3.9e-4, 8.2e-7),  # a quality kernel (SJ, frames, edges, gradients), per hex
     "energy": (1.9e-4, 4.1e-6),  # the energy (+ gradient) kernels, per hex
     "project": (1.1e-3, 6.3e-6),  # closest surface points, per point (re-fitted, see above)
-    "lp": (5.0e-3, 1.4e-7),  # one polish iteration, per LP non-zero x iteration
+    # one polish iteration, per LP non-zero x iteration; an LP solved in groups of clusters
+    # (maxmin.LP_GROUPS) is charged the sum over its groups: their one-thread work, however
+    # many threads solve them
+    "lp": (5.0e-3, 1.4e-7),
 }
 #: the wall-clock guard: a run ends once this many times its budget (+ slack) has passed
 WALL_GUARD = 4.0
