@@ -149,4 +149,3 @@ def test_bindings_that_fail_hand_over_to_linprog(monkeypatch):
     x_ref, nit_ref = linprog_result(c, A, b, bounds)
     assert np.array_equal(x, x_ref) and nit == nit_ref
     assert core_lp._DIRECT is False  # and it stays with linprog
-
