@@ -106,6 +106,7 @@ STAGE_COLUMNS = {
     "refine": ("refine",),
     "recut": ("recut",),
     "resume": ("resume",),
+    "restart": ("restart",),
     "deviation": ("deviation",),
 }
 STAGE_HEADER = f"{'model':14s} " + " ".join(f"{c:>9s}" for c in STAGE_COLUMNS) + f" {'other':>9s} {'total':>9s}"

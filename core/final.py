@@ -55,6 +55,14 @@
    * **resume**: when the best mesh's optimiser handed over and nothing else applies, its
      optimisation continues from where it stopped with the time left.
 
+9. **restart** (:func:`_restarted`): when no attempt applies any more and at least
+   ``RESTART_MIN_SHARE`` of the budget is left below the quality target, the first mesh is
+   optimised again with the next seed and improved as in step 8 with the budget left; the
+   better of the two best meshes is kept. Measured on both benchmark tables (session 24): 3
+   of 28 runs restart, all three gain (eight at default density 0.6409 -> 0.6517, glass2 at
+   the authors' count 0.6186 -> 0.6252, pear there 0.6258 -> 0.6312; 20-26 s more each), the
+   others are unchanged.
+
 All coordinates are in input units. Hex kinds in ``cell_data["kind"]``: the dual kinds of
 :data:`.dual.KIND_NAMES` plus ``KIND_BUFFER`` for buffer hexes.
 """
@@ -111,6 +119,9 @@ FIT_SJ_ALLOWANCE = 0.05
 #: with ``settings.target_hexes``, an attempt is kept only while the mesh has at most this
 #: share more hexes than the target (or no more than the mesh it would replace)
 TARGET_HEXES_SLACK = 0.15
+#: the final stage's optimisations run again with the next seed when this share of the budget
+#: is left unspent below the quality target (:func:`_restarted`)
+RESTART_MIN_SHARE = 0.4
 #: a warm attempt's sweeps move only the nodes within this many hex rings of the nodes it
 #: added or moved (its polish and the band sweeps near the minimum move every node). Both
 #: tables (session 21): mean min SJ +0.0020 at default density and +0.0021 at the authors'
@@ -182,7 +193,8 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
     context = _Context(surface, octree, _grid_q(octree, points), points, hexes, kind, d, dist, tri_shell,
                        shell_solid, settings, runner, exact)
     best = _mesh_from_core(context, cleared, settings.time_budget, runner.timed, "optimise", hand_over=MAX_REFINEMENTS > 0)
-    best, attempts = _improve(best, best.optimisation["seconds"])
+    best, attempts, spent = _improve_from(best, best.optimisation["seconds"], top_level=True)
+    best, attempts = _restarted(context, cleared, best, attempts, spent)
     final_report = {
         "n_core_hexes": best.n_core,
         "n_buffer_hexes": int(best.hexes.shape[0] - best.n_core),
@@ -210,7 +222,8 @@ def _improve(best, spent):
     """Octree refinements where the mesh is too far from the surface, then refinements, re-cuts
     and a resumed optimisation of the low spots; returns ``(best, attempts)``, one report dict
     per attempt in the order they ran (``kind``: "fit", "refine", "recut" or "resume";
-    ``min_sj``, ``n_hexes`` (of the attempt's mesh), ``kept``, ``optimiser_seconds``;
+    ``min_sj``, ``n_hexes`` (of the attempt's mesh), ``kept``, ``optimiser_seconds``
+    (work seconds), ``stop_reason`` (of its optimisation, :mod:`.optimize`);
     ``deviation`` in input units where it was measured: fit refinements and attempts that
     raised the minimum; the attempts made on a branch follow the attempt that started it with
     ``branch: "fit"`` or ``"refine"``, and that entry's ``kept`` says whether the branch's best
@@ -266,10 +279,7 @@ def _improve_from(best, spent, top_level):
         return limit is None or attempt.hexes.shape[0] <= limit
 
     def better(attempt, than):
-        """A higher minimum, within the count, and within the deviation bound when ``than``
-        was (or no farther than ``than``)."""
-        return (attempt.sj.min() > than.sj.min() and within_count(attempt, than)
-                and (bound <= 0 or _deviation(attempt)[0] <= max(bound, _deviation(than)[0])))
+        return _better(attempt, than, settings)
 
     tried_out = set()
     while True:
@@ -353,6 +363,54 @@ def _improve_from(best, spent, top_level):
         else:
             tried_out.add(name)
     return best, attempts, spent
+
+
+def _better(attempt, than, settings):
+    """``attempt`` replaces ``than``: a higher minimum, with ``target_hexes`` at most
+    ``TARGET_HEXES_SLACK`` above the target count (or no more hexes than ``than``), and within
+    the deviation bound when ``than`` was (or no farther than ``than``)."""
+    bound = settings.max_deviation * surface_diagonal(attempt.context.surface)
+    limit = None if settings.target_hexes is None else max((1 + TARGET_HEXES_SLACK) * settings.target_hexes,
+                                                           than.hexes.shape[0])
+    return (attempt.sj.min() > than.sj.min() and (limit is None or attempt.hexes.shape[0] <= limit)
+            and (bound <= 0 or _deviation(attempt)[0] <= max(bound, _deviation(than)[0])))
+
+
+def _restarted(context, cleared, best, attempts, spent):
+    """``(best, attempts)`` after a second run of the final stage's optimisations when the
+    first left at least ``RESTART_MIN_SHARE`` of the budget unspent below the quality target
+    (every kind of attempt tried out): the first mesh optimised again with the next seed
+    (another colouring of the vertex sweeps, :mod:`.optimize`) and improved as the first was
+    (:func:`_improve`), with the budget left; its best mesh is kept when it is better
+    (:func:`_better`), so the minimum never drops. The run's outcome ranges over a few
+    hundredths with the last bits of the arithmetic; so does it with the seed (glass2 at the
+    authors' count, seeds 0-4: 0.6186, 0.6252, 0.6200, 0.6064, 0.6226), and a run that stops
+    early spends its budget on a second sample. Reported as an attempt of kind
+    ``"restart"`` (its ``seed``; its own attempts follow it with ``branch: "restart"``);
+    its wall seconds are the stage ``restart``."""
+    settings, runner = context.settings, context.runner
+    left = settings.time_budget - spent
+    if best.sj.min() >= settings.quality_target or left < RESTART_MIN_SHARE * settings.time_budget:
+        return best, attempts
+    again = replace(settings, seed=settings.seed + 1, time_budget=left)
+    seconds_before = dict(runner.seconds)
+    t0 = time.perf_counter()
+    try:
+        first = _mesh_from_core(replace(context, settings=again), cleared, left, _untimed(runner, "restart"),
+                                "restart", hand_over=MAX_REFINEMENTS > 0)
+        second, branch, used = _improve_from(first, first.optimisation["seconds"], top_level=True)
+    finally:  # the restart's attempts are timed with it
+        runner.seconds.clear()
+        runner.seconds.update(seconds_before)
+        runner.add_seconds("restart", time.perf_counter() - t0)
+    kept = _better(second, best, settings)
+    attempts = attempts + [{"kind": "restart", "seed": again.seed, "min_sj": float(first.sj.min()),
+                            "n_hexes": int(first.hexes.shape[0]), "kept": bool(kept),
+                            "optimiser_seconds": first.optimisation["seconds"],
+                            "best_min_sj": float(second.sj.min()), "work_seconds": round(used, 4)}]
+    # a branch the restart explored keeps its name under the restart's
+    attempts += [dict(a, branch="restart" + ("/" + a["branch"] if "branch" in a else "")) for a in branch]
+    return (second if kept else best), attempts
 
 
 def _deviation(attempt):

@@ -37,6 +37,7 @@ _STAGE_WEIGHTS = (
     ("refine", 0.05),
     ("recut", 0.04),
     ("resume", 0.02),
+    ("restart", 0.04),
     ("deviation", 0.01),
     ("report", 0.02),
     ("cage", 0.05),

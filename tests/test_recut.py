@@ -93,11 +93,12 @@ def assert_best_attempt_kept(result):
     in_hand = None  # min SJ of the mesh kept so far (None: the first optimisation's)
     for i, end in zip(top[:-1], top[1:]):
         a, branch = attempts[i], attempts[i + 1:end]
-        branch_kept = [b["min_sj"] for b in branch if b["kept"]]
+        # (a restart's own branches follow it as "restart/<kind>", kept relative to their own best)
+        branch_kept = [b["min_sj"] for b in branch if b["kept"] and b["branch"] == a["kind"]]
         assert branch_kept == sorted(branch_kept) and len(set(branch_kept)) == len(branch_kept)
         if not a["kept"]:
             continue
-        reached = max([a["min_sj"]] + branch_kept)
+        reached = a.get("best_min_sj", max([a["min_sj"]] + branch_kept))
         if a["kind"] != "fit":  # a fit refinement may cost up to FIT_SJ_ALLOWANCE
             assert in_hand is None or reached > in_hand, (reached, in_hand)
         in_hand = reached
