@@ -205,6 +205,9 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
         "untangle": best.untangle,
         "optimisation": best.optimisation,
         "attempts": attempts,
+        # the optimisers' work seconds in all (of settings.time_budget; a run ends at the
+        # first check past it), the restart's included
+        "work_seconds": round(spent + sum(a["work_seconds"] for a in attempts if a["kind"] == "restart"), 4),
     }
     if settings.max_deviation > 0:  # usually measured already by the fit rule
         runner.step("deviation", 0.0, "deviation...")

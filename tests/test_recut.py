@@ -133,6 +133,7 @@ def test_no_recut_once_the_quality_target_is_reached():
     r = generate(Surface.from_arrays(v, t), Settings(resolution=12, time_budget=3600.0))
     assert r.report["final"]["optimisation"]["stop_reason"] == "target reached"
     assert r.report["final"]["attempts"] == []
+    assert r.report["final"]["work_seconds"] == r.report["final"]["optimisation"]["seconds"] < 3600.0
 
 
 def test_no_recut_when_the_first_optimisation_used_the_budget():
@@ -140,6 +141,7 @@ def test_no_recut_when_the_first_optimisation_used_the_budget():
     r = generate(surface, Settings(time_budget=2.0))
     assert r.report["final"]["optimisation"]["stop_reason"] == "time budget"
     assert r.report["final"]["attempts"] == []
+    assert 2.0 <= r.report["final"]["work_seconds"] < 3.0
 
 
 def _first_attempt(resolution=10, time_budget=1.0):
