@@ -53,7 +53,13 @@ import numpy as np
 #: optimisation recorded with the old and the new code on one machine (same calls, same
 #: mesh): the projections took 0.26x the time; the new fit, scaled by the old charge / old
 #: recorded time of that machine, was (3.1e-3, 1.3e-5) -> (1.1e-3, 6.3e-6). The other kinds'
-#: per-call and per-hex fits were unchanged (within the machine's 10% drift).
+#: per-call and per-hex fits were unchanged (within the machine's 10% drift). The LP cost
+#: scaled by 0.6 in session 24 (was (5.0e-3, 1.4e-7)): the LPs had got faster than the energy
+#: kernels since the fit, on two machines alike (charged / wall time: LPs 2.4x, energy 1.6x on
+#: the bunny run of the module docstring; 6.6x and 3.8x on four recorded runs of session 24),
+#: so they were charged 1.5-1.7 times what the energy kernels were for the same wall time. With
+#: 0.6 both tables rose on 12 of 28 rows and fell on none by more than 2e-5 (README, Method
+#: choices: "The time budget counts work").
 COSTS = {
     "hexes": (3.9e-4, 8.2e-7),  # a quality kernel (SJ, frames, edges, gradients), per hex
     "energy": (1.9e-4, 4.1e-6),  # the energy (+ gradient) kernels, per hex
@@ -61,7 +67,7 @@ COSTS = {
     # one polish iteration, per LP non-zero x iteration; an LP solved in groups of clusters
     # (maxmin.LP_GROUPS) is charged the sum over its groups: their one-thread work, however
     # many threads solve them
-    "lp": (5.0e-3, 1.4e-7),
+    "lp": (3.0e-3, 8.4e-8),
 }
 #: the wall-clock guard: a run ends once this many times its budget (+ slack) has passed
 WALL_GUARD = 4.0
