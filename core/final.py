@@ -266,16 +266,13 @@ def _improve_from(best, spent, top_level):
     ``top_level=False``). Returns ``(best, attempts, spent)``."""
     settings, runner = best.context.settings, best.context.runner
     bound = settings.max_deviation * surface_diagonal(best.context.surface)
-    hex_limit = None if settings.target_hexes is None else (1 + TARGET_HEXES_SLACK) * settings.target_hexes
     attempts = []
 
     def count(kind):
         return sum(a["kind"] == kind and "branch" not in a for a in attempts)
 
     def count_limit(than):
-        """With ``target_hexes``: the most hexes an attempt replacing ``than`` may have (the
-        count's slack, or no more than ``than``); else None."""
-        return None if hex_limit is None else max(hex_limit, than.hexes.shape[0])
+        return _count_limit(than, settings)
 
     def within_count(attempt, than):
         limit = count_limit(than)
@@ -354,7 +351,8 @@ def _improve_from(best, spent, top_level):
             improved = better(attempt, best)
         attempt_sj, attempt_seconds = tried.sj.min(), tried.optimisation["seconds"]
         entry = {"kind": name, **entry, "min_sj": float(attempt_sj), "n_hexes": int(tried.hexes.shape[0]),
-                 "kept": bool(improved), "optimiser_seconds": attempt_seconds}
+                 "kept": bool(improved), "optimiser_seconds": attempt_seconds,
+                 "stop_reason": tried.optimisation["stop_reason"]}
         if tried.deviation is not None:  # measured only where a decision needed it
             entry["deviation"] = tried.deviation[0]
         attempts.append(entry)
@@ -368,13 +366,19 @@ def _improve_from(best, spent, top_level):
     return best, attempts, spent
 
 
+def _count_limit(than, settings):
+    """With ``target_hexes``: the most hexes an attempt replacing ``than`` may have (the
+    count's slack ``TARGET_HEXES_SLACK``, or no more than ``than``); else None."""
+    if settings.target_hexes is None:
+        return None
+    return max((1 + TARGET_HEXES_SLACK) * settings.target_hexes, than.hexes.shape[0])
+
+
 def _better(attempt, than, settings):
-    """``attempt`` replaces ``than``: a higher minimum, with ``target_hexes`` at most
-    ``TARGET_HEXES_SLACK`` above the target count (or no more hexes than ``than``), and within
-    the deviation bound when ``than`` was (or no farther than ``than``)."""
+    """``attempt`` replaces ``than``: a higher minimum, within the count (:func:`_count_limit`),
+    and within the deviation bound when ``than`` was (or no farther than ``than``)."""
     bound = settings.max_deviation * surface_diagonal(attempt.context.surface)
-    limit = None if settings.target_hexes is None else max((1 + TARGET_HEXES_SLACK) * settings.target_hexes,
-                                                           than.hexes.shape[0])
+    limit = _count_limit(than, settings)
     return (attempt.sj.min() > than.sj.min() and (limit is None or attempt.hexes.shape[0] <= limit)
             and (bound <= 0 or _deviation(attempt)[0] <= max(bound, _deviation(than)[0])))
 
@@ -410,7 +414,7 @@ def _restarted(context, cleared, best, attempts, spent):
     attempts = attempts + [{"kind": "restart", "seed": again.seed, "min_sj": float(first.sj.min()),
                             "n_hexes": int(first.hexes.shape[0]), "kept": bool(kept),
                             "optimiser_seconds": first.optimisation["seconds"],
-                            "best_min_sj": float(second.sj.min()), "work_seconds": round(used, 4)}]
+                            "stop_reason": first.optimisation["stop_reason"], "best_min_sj": float(second.sj.min()), "work_seconds": round(used, 4)}]
     # a branch the restart explored keeps its name under the restart's
     attempts += [dict(a, branch="restart" + ("/" + a["branch"] if "branch" in a else "")) for a in branch]
     return (second if kept else best), attempts

@@ -108,6 +108,7 @@ def assert_best_attempt_kept(result):
     # (an attempt dropped unoptimised for its hex count has no minimum)
     assert all(a["min_sj"] <= final_sj for a in attempts if not a["kept"] and "skipped" not in a)
     assert all(a["min_sj"] is None and a["optimiser_seconds"] == 0 for a in attempts if "skipped" in a)
+    assert all(isinstance(a["stop_reason"], str) for a in attempts if "skipped" not in a)
     assert np.isclose(result.report["final"]["optimisation"]["min_sj_after"], final_sj)
     return attempts
 
