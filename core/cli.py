@@ -54,8 +54,8 @@ def add_mesh_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
     m.add_argument("--max-refinement", type=int, help="extra levels for curvature/thickness (default 3)")
     m.add_argument("--quality-target", type=float, help="min scaled Jacobian the optimiser aims for (default 0.65)")
     m.add_argument("--time-budget", type=float,
-                   help="optimisation budget in work seconds (counted work, about a wall second on the "
-                   "reference machine: results do not depend on the machine's load)")
+                   help="optimisation budget in work seconds (counted work, not wall time: 0.15-0.5 wall "
+                   "seconds each on the 2-core machines measured; results do not depend on the machine's load)")
     m.add_argument("--max-deviation", type=float,
                    help="largest distance of the mesh boundary from the surface, as a share of the bounding-box "
                    "diagonal: the octree is refined where the mesh deviates more (default 0.005; 0: off)")

@@ -172,10 +172,10 @@ class OptimizeOptions:
     """Options of :func:`optimize_mesh` (SJ values are 9-frame element scaled Jacobians).
 
     * ``target_sj``: stop as soon as the min SJ reaches it.
-    * ``time_budget``: work seconds (:mod:`core.workclock`: counted work, deterministic, about a
-      wall second on the reference machine); when spent, the best state seen is returned. A
-      wall-clock guard (``WALL_GUARD`` x budget + ``WALL_SLACK``) still ends a run on a very slow
-      machine (``report["wall_guard"]``).
+    * ``time_budget``: work seconds (:mod:`core.workclock`: counted work, deterministic; 0.15-0.5
+      wall seconds each on the 2-core machines measured); when spent, the best state seen is
+      returned. A wall-clock guard (``WALL_GUARD`` x budget + ``WALL_SLACK``) still ends a run
+      on a very slow machine (``report["wall_guard"]``).
     * ``max_sweeps``: maximum number of sweeps (global and vertex sweeps together).
     * ``patience``: sweeps without progress before switching from global to vertex sweeps, and
       then before stopping (``"no progress"``).

@@ -43,10 +43,11 @@ class Settings:
     clearance: float = 0.5
     #: min scaled Jacobian the optimiser aims for (final stage)
     quality_target: float = 0.65
-    #: budget of the optimisation (the first run and the re-cuts together), in work seconds:
-    #: counted work, about a wall second on the reference 2-core machine, so a run that ends
-    #: at its budget gives the same mesh on a busy or slower machine (core.workclock; best mesh
-    #: so far is returned)
+    #: budget of the optimisation (the first run, its refinements, re-cuts and restart
+    #: together), in work seconds: counted work, not wall time (a work second took 0.15-0.5 wall
+    #: seconds on the 2-core machines it was measured on), so a run that ends at its budget
+    #: gives the same mesh on a busy or slower machine (core.workclock; best mesh so far is
+    #: returned)
     time_budget: float = 120.0
     #: the boundary may deviate from the surface (two-sided Hausdorff distance) by at most this
     #: share of the bounding-box diagonal; where the finished mesh deviates more, the octree is

@@ -115,9 +115,9 @@ def settings_properties(skip_save=False):
         ),
         "time_budget": FloatProperty(
             name="Time Budget",
-            description="Optimisation budget in work seconds: counted work, about a second each on a 2-core "
-                        "reference machine, so the result does not depend on the machine's load "
-                        "(best mesh so far is kept)",
+            description="Optimisation budget in work seconds: counted work, not wall time (a work second took "
+                        "0.15-0.5 s on the 2-core machines it was measured on), so the result does not "
+                        "depend on the machine's load (best mesh so far is kept)",
             default=120.0, min=0.1, soft_max=3600.0, subtype="TIME_ABSOLUTE", unit="TIME_ABSOLUTE", options=opts,
         ),
         "max_deviation": FloatProperty(
