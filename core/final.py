@@ -275,8 +275,7 @@ def _improve_from(best, spent, top_level):
         return _count_limit(than, settings)
 
     def within_count(attempt, than):
-        limit = count_limit(than)
-        return limit is None or attempt.hexes.shape[0] <= limit
+        return _within_count(attempt, than, settings)
 
     def better(attempt, than):
         return _better(attempt, than, settings)
@@ -374,12 +373,17 @@ def _count_limit(than, settings):
     return max((1 + TARGET_HEXES_SLACK) * settings.target_hexes, than.hexes.shape[0])
 
 
+def _within_count(attempt, than, settings):
+    """``attempt`` has no more hexes than :func:`_count_limit` allows in place of ``than``."""
+    limit = _count_limit(than, settings)
+    return limit is None or attempt.hexes.shape[0] <= limit
+
+
 def _better(attempt, than, settings):
-    """``attempt`` replaces ``than``: a higher minimum, within the count (:func:`_count_limit`),
+    """``attempt`` replaces ``than``: a higher minimum, within the count (:func:`_within_count`),
     and within the deviation bound when ``than`` was (or no farther than ``than``)."""
     bound = settings.max_deviation * surface_diagonal(attempt.context.surface)
-    limit = _count_limit(than, settings)
-    return (attempt.sj.min() > than.sj.min() and (limit is None or attempt.hexes.shape[0] <= limit)
+    return (attempt.sj.min() > than.sj.min() and _within_count(attempt, than, settings)
             and (bound <= 0 or _deviation(attempt)[0] <= max(bound, _deviation(than)[0])))
 
 
@@ -393,8 +397,9 @@ def _restarted(context, cleared, best, attempts, spent):
     hundredths with the last bits of the arithmetic; so does it with the seed (glass2 at the
     authors' count, seeds 0-4: 0.6186, 0.6252, 0.6200, 0.6064, 0.6226), and a run that stops
     early spends its budget on a second sample. Reported as an attempt of kind
-    ``"restart"`` (its ``seed``; its own attempts follow it with ``branch: "restart"``);
-    its wall seconds are the stage ``restart``."""
+    ``"restart"`` (its ``seed``, ``best_min_sj`` and ``work_seconds``; its own attempts
+    follow it with ``branch: "restart"``, those of a branch it explored with
+    ``"restart/<kind>"``); its wall seconds are the stage ``restart``."""
     settings, runner = context.settings, context.runner
     left = settings.time_budget - spent
     if best.sj.min() >= settings.quality_target or left < RESTART_MIN_SHARE * settings.time_budget:
@@ -414,7 +419,8 @@ def _restarted(context, cleared, best, attempts, spent):
     attempts = attempts + [{"kind": "restart", "seed": again.seed, "min_sj": float(first.sj.min()),
                             "n_hexes": int(first.hexes.shape[0]), "kept": bool(kept),
                             "optimiser_seconds": first.optimisation["seconds"],
-                            "stop_reason": first.optimisation["stop_reason"], "best_min_sj": float(second.sj.min()), "work_seconds": round(used, 4)}]
+                            "stop_reason": first.optimisation["stop_reason"],
+                            "best_min_sj": float(second.sj.min()), "work_seconds": round(used, 4)}]
     # a branch the restart explored keeps its name under the restart's
     attempts += [dict(a, branch="restart" + ("/" + a["branch"] if "branch" in a else "")) for a in branch]
     return (second if kept else best), attempts
