@@ -52,7 +52,9 @@ def add_mesh_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
     dens.add_argument("--cell-size", type=float, help="surface cell side in input units")
     dens.add_argument("--target-hexes", type=int, help="aim for this many hexes in the final mesh")
     m.add_argument("--max-refinement", type=int, help="extra levels for curvature/thickness (default 3)")
-    m.add_argument("--quality-target", type=float, help="min scaled Jacobian the optimiser aims for (default 0.65)")
+    m.add_argument("--quality-target", type=float,
+                   help="min scaled Jacobian at which the run ends (default 0.65); a lower one ends the same "
+                   "run sooner (the optimiser aims at 0.65 at least)")
     m.add_argument("--time-budget", type=float,
                    help="optimisation budget in work seconds (counted work, not wall time: 0.15-0.5 wall "
                    "seconds each on the 2-core machines measured; results do not depend on the machine's load)")

@@ -129,6 +129,13 @@ RESTART_MIN_SHARE = 0.4
 #: the authors'): within the spread of a few hundredths, but fertility, the tightest row,
 #: 0.588 -> 0.608 (README, Method choices)
 SWEEP_RINGS = 4
+#: the optimisers aim at (their objectives' target, :class:`.optimize.OptimizeOptions`
+#: ``target_sj``) the quality target or this, whichever is higher; a lower quality target only
+#: ends the same run sooner (``stop_sj``). Aiming at a low target itself pushes fewer hexes up
+#: and gets there later, if at all: the bunny at default density with ``quality_target`` 0.57
+#: ended at 0.5694 after 30.9 s aiming at 0.57 (session 25), where the run aiming at 0.65 is
+#: past 0.57 after 13 s (README, Method choices: "A lower quality target ends the run sooner")
+AIM_SJ_FLOOR = 0.65
 
 
 class _OverCount(Exception):
@@ -695,7 +702,8 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
     untangled, untangle_report = timed(
         "untangle", untangle_rounds, relaxed, layer.hexes, layer.surface_nodes, closest_with_normal, cancel=runner.cancel
     )
-    options = OptimizeOptions(target_sj=c.settings.quality_target, time_budget=time_budget, seed=c.settings.seed)
+    options = OptimizeOptions(target_sj=max(c.settings.quality_target, AIM_SJ_FLOOR), stop_sj=c.settings.quality_target,
+                              time_budget=time_budget, seed=c.settings.seed)
     sweep_nodes = None
     if warm is not None:
         changed = np.concatenate([~layered.core_known, ~surface_known]) | np.any(untangled != relaxed, axis=1)

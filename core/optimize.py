@@ -94,14 +94,14 @@ A *sweep* is one step of the driver; ``report["history"]`` holds the min SJ afte
    at least ``cycle_gain``, the sweeps start again from the polished state (they redistribute
    the neighbours of the floor hexes) and hand over to the polish again. Measured at default
    density, 120 s: bunny 0.536 -> 0.543 in 5 cycles, glass2 0.600 -> 0.606 in 4.
-6. **Stopping**: min SJ >= ``target_sj`` -> ``"target reached"``; ``patience`` sweeps without
-   progress (min SJ, or min SJ of the untangled hexes, up by ``min_gain``; 0.5% fewer hexes
-   below the target; fewer tangled hexes) in the last phase, or a cycle below ``cycle_gain``
-   -> ``"no progress"``; ``max_sweeps`` -> ``"sweep limit"``; the time budget (in work seconds
-   of :mod:`core.workclock`, so a run ended by it is deterministic too; polled between
-   L-BFGS trials, colour classes and LP iterations) -> ``"time budget"``; ``after_cycle``
-   returning true after a cycle that would be followed by another -> ``"handed over"`` (the
-   final stage's octree refinement at the low spots). The best state seen
+6. **Stopping**: min SJ >= ``stop_sj`` (default ``target_sj``) -> ``"target reached"``;
+   ``patience`` sweeps without progress (min SJ, or min SJ of the untangled hexes, up by
+   ``min_gain``; 0.5% fewer hexes below the target; fewer tangled hexes) in the last phase, or
+   a cycle below ``cycle_gain`` -> ``"no progress"``; ``max_sweeps`` -> ``"sweep limit"``; the
+   time budget (in work seconds of :mod:`core.workclock`, so a run ended by it is deterministic
+   too; polled between L-BFGS trials, colour classes and LP iterations) -> ``"time budget"``;
+   ``after_cycle`` returning true after a cycle that would be followed by another ->
+   ``"handed over"`` (the final stage's octree refinement at the low spots). The best state seen
    (highest min SJ, then highest untangled min, then fewest hexes below target) is returned.
    ``cancel()`` is polled at the same points and raises :class:`~core.errors.CancelledError`.
    ``report["cycles"]`` lists per cycle its sweeps, the min SJ after them and after the
@@ -171,7 +171,11 @@ _TRIAL_GROUP_HEXES = 4 * BLOCK
 class OptimizeOptions:
     """Options of :func:`optimize_mesh` (SJ values are 9-frame element scaled Jacobians).
 
-    * ``target_sj``: stop as soon as the min SJ reaches it.
+    * ``target_sj``: what the objectives aim at (with ``margin``) and, unless ``stop_sj`` is
+      given, where the run stops: as soon as the min SJ reaches it.
+    * ``stop_sj``: stop as soon as the min SJ reaches this instead (None: ``target_sj``). Below
+      ``target_sj`` it ends the same run sooner: the sweeps and the polish aim as they would
+      without it (checked between sweeps and after each polish, as ``target_sj`` is).
     * ``time_budget``: work seconds (:mod:`core.workclock`: counted work, deterministic; 0.15-0.5
       wall seconds each on the 2-core machines measured); when spent, the best state seen is
       returned. A wall-clock guard (``WALL_GUARD`` x budget + ``WALL_SLACK``) still ends a run
@@ -208,6 +212,7 @@ class OptimizeOptions:
     """
 
     target_sj: float = 0.65
+    stop_sj: float | None = None
     time_budget: float = 60.0
     max_sweeps: int = 200
     patience: int = 8
@@ -237,6 +242,8 @@ class OptimizeOptions:
     def validated(self) -> "OptimizeOptions":
         if not (-1.0 < self.target_sj <= 1.0):
             raise ValueError("target_sj must lie in (-1, 1]")
+        if self.stop_sj is not None and not (-1.0 < self.stop_sj <= 1.0):
+            raise ValueError("stop_sj must lie in (-1, 1] or be None")
         if not self.time_budget >= 0:
             raise ValueError("time_budget must be >= 0")
         if int(self.max_sweeps) < 0 or int(self.patience) < 1:
@@ -851,6 +858,7 @@ def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cy
     """The driver of :func:`optimize_mesh` (inputs validated, ``clock`` active)."""
     opt = _Optimizer(P, hx, surface, project, fix, o, cancel, clock, sweep_nodes)
     target = o.target_sj
+    stop_at = target if o.stop_sj is None else float(o.stop_sj)
 
     def state():
         """(global min SJ, min SJ of the untangled hexes, # below target, # tangled)."""
@@ -874,6 +882,7 @@ def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cy
     sweep_share = o.sweep_share
     report = {
         "target_sj": float(target),
+        "stop_sj": stop_at,
         "min_sj_before": min0,
         "n_inverted_before": int(np.count_nonzero(opt.sj <= 0)),
         "n_below_target_before": below0,
@@ -890,7 +899,7 @@ def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cy
     def spent():  # fraction of the time budget used, for the progress bar (1.0 only when done)
         return min(0.99, opt.elapsed() / max(o.time_budget, 1e-9))
 
-    stop = STOP_TARGET if min0 >= target else None
+    stop = STOP_TARGET if min0 >= stop_at else None
     while stop is None:  # cycles: sweeps, then the max-min polish from the best state
         cycle_start = best[0]
         cycle_sweeps = 0
@@ -919,8 +928,8 @@ def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cy
                 best, best_P = st, opt.P.copy()
             if progress is not None:
                 frac = sweeps / max(o.max_sweeps, 1)
-                if target > min0:
-                    frac = max(frac, (mn - min0) / (target - min0))
+                if stop_at > min0:
+                    frac = max(frac, (mn - min0) / (stop_at - min0))
                 # the sweeps fill [0, sweep_share] (or the share of the time budget spent)
                 progress(max(sweep_share * min(1.0, float(frac)), spent()),
                          f"sweep {sweeps} ({phase}, {kind}): min SJ {mn:.4f} "
@@ -928,7 +937,7 @@ def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cy
             if opt.timed_out:
                 stop = STOP_TIME
                 break
-            if mn >= target:
+            if mn >= stop_at:
                 stop = STOP_TARGET
                 break
             if phase == "quality":
@@ -982,7 +991,7 @@ def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cy
         cycles.append({"sweeps": int(cycle_sweeps), "min_sj_after_sweeps": float(swept),
                        "min_sj_after_polish": float(best[0]), "polish_stop": pr["stop_reason"],
                        "seconds": round(opt.elapsed(), 4)})
-        if best[0] >= target:
+        if best[0] >= stop_at:
             stop = STOP_TARGET
         elif pr["stop_reason"] == "time budget" or opt.elapsed() >= o.time_budget:
             stop = STOP_TIME

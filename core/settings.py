@@ -41,7 +41,9 @@ class Settings:
     clearing: str = "sdf"
     #: vertex clearing: minimum clearance to the surface, in longest local edges
     clearance: float = 0.5
-    #: min scaled Jacobian the optimiser aims for (final stage)
+    #: min scaled Jacobian at which the final stage ends (its optimisers aim at this or
+    #: ``core.final.AIM_SJ_FLOOR`` (0.65), whichever is higher: a lower target ends the same run
+    #: sooner, e.g. the bunny at default density at 0.57 after 13 s instead of 39 s for 0.605)
     quality_target: float = 0.65
     #: budget of the optimisation (the first run, its refinements, re-cuts and restart
     #: together), in work seconds: counted work, not wall time (a work second took 0.15-0.5 wall

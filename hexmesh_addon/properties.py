@@ -110,7 +110,9 @@ def settings_properties(skip_save=False):
         ),
         "stage": EnumProperty(name="Stage", items=STAGE_ITEMS, default="final", options=opts),
         "quality_target": FloatProperty(
-            name="Quality Target", description="Minimum scaled Jacobian the optimiser aims for",
+            name="Quality Target",
+            description="Minimum scaled Jacobian at which the run ends; a lower target ends the same run "
+                        "sooner (the optimiser aims at 0.65 at least)",
             default=0.65, min=0.01, max=0.99, options=opts,
         ),
         "time_budget": FloatProperty(

@@ -106,6 +106,36 @@ def test_sphere_final_mesh_and_determinism():
     assert np.all(np.abs(r - 1.0) < 0.01)
 
 
+def test_a_low_quality_target_ends_the_default_run_sooner(monkeypatch):
+    """Below ``AIM_SJ_FLOOR`` the quality target only says where to stop: the optimiser aims at
+    the floor, so its sweeps are the default run's until the target is passed."""
+    import core.final as final
+
+    runs = []
+    optimise = final.optimize_mesh
+
+    def recorded(*args, **kwargs):
+        points, report = optimise(*args, **kwargs)
+        runs.append(report)
+        return points, report
+
+    monkeypatch.setattr(final, "optimize_mesh", recorded)
+    v, t = icosphere(1.0, 4)
+    surface = Surface.from_arrays(v, t)  # at resolution 18 its first sweep is below the floor
+    default = generate(surface, Settings(resolution=18, time_budget=UNBOUNDED))
+    first = runs[0]
+    runs.clear()
+    # below the floor, and passed by the default run's first sweep
+    target = 0.5 * (first["min_sj_before"] + min(first["history"][0], final.AIM_SJ_FLOOR - 0.05))
+    assert first["min_sj_before"] < target < final.AIM_SJ_FLOOR
+    low = generate(surface, Settings(resolution=18, time_budget=UNBOUNDED, quality_target=target))
+    assert low.cell_data["scaled_jacobian"].min() >= target
+    assert runs[0]["target_sj"] == final.AIM_SJ_FLOOR and runs[0]["stop_sj"] == target
+    assert runs[0]["stop_reason"] == "target reached" and runs[0]["history"] == first["history"][:1]
+    assert not [a for a in low.report["final"]["attempts"] if a["kind"] != "fit"]
+    assert low.report["final"]["work_seconds"] < default.report["final"]["work_seconds"]
+
+
 def test_cavity_stays_empty_and_shell_is_one_volume():
     v, t = nested_spheres(1.0, 0.5, 3)
     surface = Surface.from_arrays(v, t)

@@ -7,6 +7,7 @@ templates at min SJ 0.433). No timed assertions.
 
 import json
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -374,6 +375,27 @@ def test_target_reached_stops_at_once_on_a_good_mesh():
     new, rep = optimize_mesh(pts, hexes, None, None, OptimizeOptions(target_sj=0.65))
     assert rep["stop_reason"] == STOP_TARGET and rep["sweeps"] == 0
     assert np.array_equal(new, pts)
+
+
+def test_stop_sj_ends_the_same_run_sooner():
+    """``stop_sj`` below ``target_sj``: the run aims as it would without it and stops at the
+    first check (between sweeps, after a polish) where the min SJ has reached ``stop_sj``."""
+    points, hexes, surface, _ = pillowed_sphere(10)
+    full_opts = OptimizeOptions(target_sj=0.9, max_sweeps=8, patience=50, polish=False, seed=2)
+    full, full_rep = optimize_mesh(points, hexes, surface, sphere_project(1.0), full_opts)
+    history = full_rep["history"]
+    assert history[-1] > history[1], "the run must still be rising after its second sweep"
+    stop = 0.5 * (history[0] + history[1]) if history[1] > history[0] else history[1]
+    new, rep = optimize_mesh(points, hexes, surface, sphere_project(1.0),
+                             replace(full_opts, stop_sj=stop))
+    first_past = next(k for k, m in enumerate(history) if m >= stop)
+    assert rep["stop_reason"] == STOP_TARGET and rep["sweeps"] == first_past + 1
+    assert rep["history"] == history[:first_past + 1]  # the same sweeps, then the stop
+    assert rep["target_sj"] == 0.9 and rep["stop_sj"] == stop
+    assert rep["min_sj_after"] >= stop
+    assert_report_consistent(rep, new, hexes, full_opts.target_sj)
+    with pytest.raises(ValueError, match="stop_sj"):
+        optimize_mesh(points, hexes, surface, sphere_project(1.0), replace(full_opts, stop_sj=1.5))
 
 
 def test_sweep_limit():
