@@ -130,8 +130,8 @@ def deviation_warnings(final_report: dict, settings: Settings) -> list:
     return [
         f"the mesh boundary is up to {100 * dev['max_rel']:.2f}% of the bounding-box diagonal "
         f"({dev['max']:.4g} input units) from the surface, more than max_deviation "
-        f"({100 * dev['bound_rel']:.2f}%): raise the time budget (now {settings.time_budget:g} s) "
-        f"so the fit refinement can run, or the resolution"
+        f"({100 * dev['bound_rel']:.2f}%): raise the time budget (now {settings.time_budget:g} work "
+        f"seconds) so the fit refinement can run, or the resolution"
     ]
 
 
@@ -148,7 +148,7 @@ def validity_warnings(summary: dict, settings: Settings) -> list:
         advice = []
         if settings.clearing != "sdf":
             advice.append(f"use clearing 'sdf' (now {settings.clearing!r})")
-        advice.append(f"raise the time budget (now {settings.time_budget:g} s) or the resolution")
+        advice.append(f"raise the time budget (now {settings.time_budget:g} work seconds) or the resolution")
         out.append(
             f"{n_inverted} inverted and {n_degenerate} degenerate hexes (min scaled Jacobian "
             f"{summary.get('min_sj', float('nan')):.3f}): the mesh is not valid for a solver; "

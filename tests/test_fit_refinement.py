@@ -130,7 +130,7 @@ def test_a_mesh_left_beyond_the_deviation_bound_is_warned_about():
     assert dev["max_rel"] > dev["bound_rel"]
     warned = [w for w in result.report["warnings"] if "max_deviation" in w]
     assert len(warned) == 1, result.report["warnings"]
-    assert f"{100 * dev['max_rel']:.2f}%" in warned[0] and "time budget (now 2 s)" in warned[0]
+    assert f"{100 * dev['max_rel']:.2f}%" in warned[0] and "time budget (now 2 work seconds)" in warned[0]
 
 
 def test_max_deviation_is_validated():

@@ -172,7 +172,7 @@ def test_an_invalid_final_mesh_is_reported_with_what_to_change():
     (warning,) = validity_warnings(summary, Settings(clearing="vertex", time_budget=30.0))
     assert warning.startswith(f"{summary['n_sj_below_0']} inverted and {summary['n_degenerate']} degenerate hexes")
     assert f"min scaled Jacobian {summary['min_sj']:.3f}" in warning
-    assert "clearing 'sdf' (now 'vertex')" in warning and "time budget (now 30 s)" in warning
+    assert "clearing 'sdf' (now 'vertex')" in warning and "time budget (now 30 work seconds)" in warning
     # the default rule is not suggested again
     (warning,) = validity_warnings(summary, Settings())
     assert "clearing" not in warning
