@@ -87,7 +87,7 @@ from .quality import scaled_jacobian
 from .recut import recut_additions
 from .restriction import restrict
 from .smoothing import relax_outer_layers
-from .solids import solid_of_shell
+from .solids import component_solids, solid_numbers, solid_of_shell
 from .spot_refinement import coarse_leaves_of_spots, fill_concave_notches, match_points
 from .thickness import cast_rays
 from .topology import grown_by_hex_rings, hex_components
@@ -166,12 +166,7 @@ def largest_component_per_solid(hexes, d, dist: TriangleSurfaceDistance, points,
     n_comp = comp.max() + 1
     size = np.bincount(comp, minlength=n_comp)
     # the deepest vertex of each component decides its solid
-    hex_depth = d[hexes].max(axis=1)
-    order = np.lexsort((-hex_depth, comp))
-    first = order[np.r_[True, comp[order][1:] != comp[order][:-1]]]
-    probe_vertex = hexes[first, np.argmax(d[hexes[first]], axis=1)]
-    _, _, tri, _ = dist.closest_points(points[probe_vertex])
-    comp_solid = shell_solid[tri_shell[tri]]
+    first, comp_solid = component_solids(comp, hexes, d, points, dist, shell_solid, tri_shell)
     best = {}
     for c, s in zip(comp[first].tolist(), comp_solid.tolist()):
         if s not in best or size[c] > size[best[s]]:
@@ -224,8 +219,31 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
         final_report["deviation"] = {"max": worst, "max_rel": worst / diagonal,
                                      "mean_rel": float(dists.mean()) / diagonal if dists.size else 0.0,
                                      "bound_rel": settings.max_deviation}
+    solid = _hex_solids(best)
+    final_report["hexes_per_solid"] = np.bincount(solid, minlength=context.n_solids).tolist()
     runner.extra["final"] = final_report
-    return best.points, best.hexes, {"kind": best.kind.astype(np.int32)}, best.context.octree
+    return best.points, best.hexes, {"kind": best.kind.astype(np.int32), "solid": solid}, best.context.octree
+
+
+def _hex_solids(best):
+    """(H,) int32: the 0-based number of the input solid of every hex of ``best``
+    (:func:`.solids.solid_numbers`; a solid without a mesh keeps its number). Each connected
+    component of the mesh is one solid's volume; its deepest core node (by the signed distance
+    of its dual point) decides which, as it decided the core's components."""
+    c = best.context
+    hexes = best.hexes
+    if hexes.shape[0] == 0:
+        return np.zeros(0, dtype=np.int32)
+    n_core_points = best.core_node_dual.shape[0]
+    depth = np.full(best.points.shape[0], -np.inf)
+    depth[:n_core_points] = c.d[best.core_node_dual]
+    positions = np.zeros_like(best.points)
+    positions[:n_core_points] = c.points[best.core_node_dual]
+    comp = hex_components(hexes)
+    _, comp_solid = component_solids(comp, hexes, depth, positions, c.dist, c.shell_solid, c.tri_shell)
+    # a solid's id is its outer shell's, so the shell's number is the solid's; components come
+    # in label order (``first`` is sorted by component)
+    return solid_numbers(c.shell_solid)[comp_solid][comp].astype(np.int32)
 
 
 def _improve(best, spent):

@@ -3,6 +3,10 @@
 A *shell* is a connected component of the triangle mesh. A shell with positive signed volume
 (outward normals) is an outer boundary; one with negative volume is a cavity, assigned to the
 smallest outer shell that contains it. A *solid* is an outer shell with its cavities.
+
+Solids are identified by their outer shell's id (:func:`solid_of_shell`) and numbered
+``0 .. n_solids - 1`` in the order of those ids (:func:`solid_numbers`): shell ids follow the
+first triangle of each shell in the input, so solid 0 is the one whose boundary comes first.
 """
 
 from __future__ import annotations
@@ -27,6 +31,28 @@ def signed_volumes(vertices, triangles, labels) -> np.ndarray:
     v = vertices[triangles]
     six_vol = np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2]))
     return np.bincount(labels, weights=six_vol, minlength=labels.max() + 1) / 6.0
+
+
+def solid_numbers(shell_solid) -> np.ndarray:
+    """(n_shells,) 0-based number of the solid of every shell (``shell_solid`` from
+    :func:`solid_of_shell`): solids numbered in the order of their outer shells' ids."""
+    shell_solid = np.asarray(shell_solid, dtype=np.int64)
+    return np.searchsorted(np.unique(shell_solid), shell_solid)
+
+
+def component_solids(comp, hexes, depth, positions, dist, shell_solid, tri_shell):
+    """``(first, solid)`` per connected component of ``hexes`` (``comp`` (H,) labels
+    ``0 .. n - 1``): ``first`` (n,) a hex of each component (the one holding its deepest node),
+    ``solid`` (n,) the solid id (:func:`solid_of_shell`) of the surface triangle closest to that
+    node. ``depth`` (V,) signed distance per node (positive inside; ``-inf`` where unknown, never
+    chosen while a component has a known node), ``positions`` (V, 3) input units, ``dist`` a
+    :class:`.distance.TriangleSurfaceDistance` of the surface."""
+    hex_depth = depth[hexes].max(axis=1)
+    order = np.lexsort((-hex_depth, comp))
+    first = order[np.r_[True, comp[order][1:] != comp[order][:-1]]]
+    probe = hexes[first, np.argmax(depth[hexes[first]], axis=1)]
+    _, _, tri, _ = dist.closest_points(positions[probe])
+    return first, shell_solid[tri_shell[tri]]
 
 
 def solid_of_shell(vertices, triangles) -> tuple[np.ndarray, np.ndarray]:

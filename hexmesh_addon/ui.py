@@ -75,6 +75,10 @@ class VIEW3D_PT_hexmesh_result(_HexMeshPanel, bpy.types.Panel):
             below3 = 100.0 * (report.get("n_sj_below_0_3") or 0) / n_hexes
             below5 = 100.0 * (report.get("n_sj_below_0_5") or 0) / n_hexes
             col.label(text=f"Below 0.3: {below3:.2f} %   below 0.5: {below5:.2f} %")
+        per_solid = (report.get("final") or {}).get("hexes_per_solid") or []
+        if len(per_solid) > 1:  # each input solid's hexes: the face attribute "solid" (0-based)
+            shown = " + ".join(f"{int(n):,}" for n in per_solid[:4]) + (" + ..." if len(per_solid) > 4 else "")
+            col.label(text=f"Solids: {len(per_solid)} ({shown} hexes; attribute 'solid')")
         deviation = (report.get("final") or {}).get("deviation")
         if deviation:
             col.label(text=f"Deviation from the surface: max {100 * float(deviation['max_rel']):.2f} % of the "

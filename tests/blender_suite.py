@@ -13,6 +13,7 @@ user configuration is never touched). ``--write-docs`` also renders ``docs/cage.
 
 import argparse
 import importlib
+import json
 import os
 import shutil
 import subprocess
@@ -189,6 +190,8 @@ def compare_cage_with_core(cage, result):
     expect_arrays(attribute(mesh, "hex_index"), np.repeat(np.arange(n_hex), 6), "hex_index")
     if "kind" in result.cell_data:
         expect_arrays(cell_data["kind"], result.cell_data["kind"], "kind")
+    if "solid" in result.cell_data:  # the input solid of every hex (final stage)
+        expect_arrays(cell_data["solid"], result.cell_data["solid"], "solid")
     quads, _owner = mod("core.topology").boundary_quads(result.hexes)
     boundary = attribute(mesh, "boundary")
     expect_equal(int(boundary.sum()), quads.shape[0], "boundary faces vs core.topology.boundary_quads")
@@ -897,6 +900,15 @@ def panel_draw_headless():
     labels = [c[2].get("text", "") for c in log if c[0] == "label"]
     expect(any(t.startswith("Deviation from the surface: max ") and "(bound 0.50 %)" in t for t in labels),
            f"no deviation line for a final cage: {labels}")
+    expect(not any(t.startswith("Solids:") for t in labels), f"one solid needs no solids line: {labels}")
+    cage = bpy.context.active_object
+    report = json.loads(cage.hexmesh.report_json)
+    report["final"]["hexes_per_solid"] = [1200, 34]
+    cage.hexmesh.report_json = json.dumps(report)
+    log.clear()
+    bpy.types.VIEW3D_PT_hexmesh_result.draw(holder, bpy.context)
+    labels = [c[2].get("text", "") for c in log if c[0] == "label"]
+    expect("Solids: 2 (1,200 + 34 hexes; attribute 'solid')" in labels, f"no solids line: {labels}")
     bpy.context.window_manager.hexmesh_job.running = True
     log.clear()
     bpy.types.VIEW3D_PT_hexmesh.draw(holder, bpy.context)

@@ -146,6 +146,16 @@ def test_cavity_stays_empty_and_shell_is_one_volume():
     assert hex_components(result.hexes).max() == 0
     quads, _ = boundary_quads(result.hexes)
     assert quad_surface_components(quads).max() == 1  # outer and inner boundary
+    # the shell and its cavity are one solid
+    assert not result.cell_data["solid"].any() and result.report["final"]["hexes_per_solid"] == [len(result.hexes)]
+
+
+def _centre_of_shell(v, t, k):
+    """Centre of the vertices of the ``k``-th shell (triangle component, in input order)."""
+    from core.solids import shell_labels
+
+    labels = shell_labels(t, len(v))
+    return v[np.unique(t[labels == k])].mean(axis=0)
 
 
 def test_two_solids_give_two_volumes():
@@ -153,7 +163,15 @@ def test_two_solids_give_two_volumes():
     surface = Surface.from_arrays(v, t)
     result = generate(surface, Settings(resolution=16, time_budget=UNBOUNDED))
     assert_valid_final(result, surface, 0.5)
-    assert hex_components(result.hexes).max() == 1
+    comp = hex_components(result.hexes)
+    assert comp.max() == 1
+    # each volume is labelled with its input solid, numbered in the order of the input's shells
+    solid = result.cell_data["solid"]
+    assert solid.dtype == np.int32 and {tuple(np.unique(solid[comp == c])) for c in (0, 1)} == {(0,), (1,)}
+    centres = result.points[result.hexes].mean(axis=1)
+    in_first = np.linalg.norm(centres - _centre_of_shell(v, t, 0), axis=1) < 0.5
+    assert np.array_equal(solid == 0, in_first)
+    assert result.report["final"]["hexes_per_solid"] == np.bincount(solid).tolist()
 
 
 def test_cancel_during_final_stage_returns_nothing():

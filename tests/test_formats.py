@@ -767,3 +767,83 @@ def test_vtk_formats(tmp_path, mesh, ext, binary):
     np.testing.assert_array_equal(h, mesh.hexes)
     meshio = pytest.importorskip("meshio")
     np.testing.assert_array_equal(meshio_cells(meshio.read(path), "hexahedron"), mesh.hexes)
+
+
+# ---------------------------------------------------------------------------------------------
+# the input solid of each hex (cell_data["solid"]) in the solver formats
+
+#: solids 0 and 2 (1 has no hexes: its set / property / part is not written)
+SOLIDS = np.array([2, 0, 0, 2, 2, 0, 0, 0, 2, 0, 2, 2], dtype=np.int32)
+
+
+def test_abaqus_writes_an_element_set_per_solid(tmp_path):
+    path = tmp_path / "m.inp"
+    write_hex_mesh(path, SMALL.points, SMALL.hexes, {"solid": SOLIDS, "kind": SMALL.cell_data["kind"]})
+    text = path.read_text()
+    sets = {m.group(1): [int(x) for x in re.findall(r"\d+", m.group(2))]
+            for m in re.finditer(r"^\*ELSET, ELSET=(SOLID_\d+)\n((?:[^*].*\n)*)", text, re.M)}
+    assert sets == {"SOLID_1": (np.flatnonzero(SOLIDS == 0) + 1).tolist(),
+                    "SOLID_3": (np.flatnonzero(SOLIDS == 2) + 1).tolist()}
+    if _has("meshio"):
+        import meshio
+
+        m = meshio.read(path)
+        _check_abaqus(m, text, SMALL)
+        np.testing.assert_array_equal(np.concatenate(m.cell_sets["SOLID_3"]), np.flatnonzero(SOLIDS == 2))
+    write_hex_mesh(path, SMALL.points, SMALL.hexes, SMALL.cell_data)  # no solids: no such set
+    assert "SOLID_" not in path.read_text()
+
+
+def test_nastran_writes_a_property_per_solid(tmp_path):
+    path = tmp_path / "m.bdf"
+    write_hex_mesh(path, SMALL.points, SMALL.hexes, {"solid": SOLIDS}, property_id=7, material_id=3)
+    lines = path.read_text().splitlines()
+    assert [line for line in lines if line.startswith("PSOLID")] == ["PSOLID         7       3",
+                                                                   "PSOLID         9       3"]
+    chexa = [line for line in lines if line.startswith("CHEXA")]
+    assert [int(line[8:16]) for line in chexa] == list(range(1, 13))
+    assert [int(line[16:24]) for line in chexa] == (7 + SOLIDS).tolist()
+    if _has("meshio"):
+        import meshio
+
+        _check_nastran(meshio.read(path), path.read_text(), SMALL)
+
+
+def test_lsdyna_writes_a_part_per_solid(tmp_path):
+    path = tmp_path / "m.k"
+    write_hex_mesh(path, SMALL.points, SMALL.hexes, {"solid": SOLIDS}, part_id=4, title="axle")
+    text = path.read_text()
+    parts = re.findall(r"^\*PART\n\$# heading\n(.*)\n\$#.*\n(.{10})(.{10})(.{10})\n", text, re.M)
+    assert [(h, int(a), int(b), int(c)) for h, a, b, c in parts] == [("solid 0: axle", 4, 4, 4),
+                                                                     ("solid 2: axle", 6, 6, 6)]
+    block = text.split("*ELEMENT_SOLID\n", 1)[1].split("\n*", 1)[0].splitlines()[1:]
+    elem = np.array([[int(f) for f in _fields(line, 8)] for line in block])
+    np.testing.assert_array_equal(elem[:, 0], np.arange(1, 13))
+    np.testing.assert_array_equal(elem[:, 1], 4 + SOLIDS)
+    np.testing.assert_array_equal(elem[:, 2:] - 1, SMALL.hexes)
+    assert max(len(line) for line in text.splitlines()) <= 80
+
+
+def test_medit_references_are_the_solids(tmp_path):
+    path = tmp_path / "m.mesh"
+    write_hex_mesh(path, SMALL.points, SMALL.hexes, {"solid": SOLIDS}, hex_ref=5)
+    _, h, cd = read_hex_mesh(path)
+    np.testing.assert_array_equal(h, SMALL.hexes)
+    assert cd["ref"].tolist() == (5 + SOLIDS).tolist()
+
+
+@pytest.mark.parametrize("ext", [".inp", ".bdf", ".k", ".mesh"])
+@pytest.mark.parametrize("bad, message", [
+    (np.full(12, -1), r"must lie in 0\.\."), (np.full(12, 0.5), "whole solid numbers"),
+    (np.ones(12, dtype=bool), "whole solid numbers"), (np.full(12, np.nan), "whole solid numbers"),
+])
+def test_bad_solid_numbers_raise_and_write_nothing(tmp_path, ext, bad, message):
+    with pytest.raises(ValueError, match=message):
+        write_hex_mesh(tmp_path / f"m{ext}", SMALL.points, SMALL.hexes, {"solid": bad})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_solid_numbers_beyond_the_format_ids_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="solid"):
+        write_hex_mesh(tmp_path / "m.bdf", SMALL.points, SMALL.hexes, {"solid": np.full(12, 99_999_999)})
+    assert list(tmp_path.iterdir()) == []

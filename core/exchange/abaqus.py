@@ -7,6 +7,7 @@ Layout (a flat input file without parts, so it can be ``*INCLUDE``-d or imported
     *ELEMENT, TYPE=C3D8, ELSET=ALL_HEXES    id, n1, ..., n8     (id = index + 1)
     *NSET, NSET=BOUNDARY_NODES              16 ids per line
     *ELSET, ELSET=BOUNDARY_HEXES            16 ids per line
+    *ELSET, ELSET=SOLID_k                   hexes of input solid k - 1 (cell_data["solid"])
     *ELSET, ELSET=_OUTER_Sk, INTERNAL       boundary hexes whose face Sk is on the boundary
     *SURFACE, TYPE=ELEMENT, NAME=OUTER      _OUTER_Sk, Sk       (k = 1..6, non-empty ones)
 
@@ -18,7 +19,9 @@ their element, so ``OUTER`` faces out of the mesh.
 Coordinates are written with 13 significant digits in scientific notation, trailing zeros
 dropped (``-1.234567890123e-05``, ``2.5e+00``; at most 20 characters, the Abaqus limit; relative
 error <= 5e-14), in the units given. No section, material or step is written
-(add them in CAE or an including file); cell data cannot be carried and is ignored.
+(add them in CAE or an including file). Of the cell data only the input solid of each hex
+(``cell_data["solid"]``, 0-based) is carried, as the element sets ``SOLID_1``, ``SOLID_2``, ...
+(one per solid that has hexes: assign each its section); the rest is ignored.
 """
 
 import numpy as np
@@ -31,6 +34,7 @@ from .hexmesh_formats import (
     format_id_lines,
     format_rows,
     prepare_hex_mesh,
+    solid_numbers_of,
 )
 
 EXTENSIONS = (".inp",)
@@ -46,11 +50,14 @@ def write_abaqus(path, points, hexes, cell_data=None, element_type="C3D8", headi
     ``element_type`` is ``"C3D8"`` (default), ``"C3D8R"`` or ``"C3D8I"``. Sets:
     ``NSET=BOUNDARY_NODES`` (nodes on the boundary), ``ELSET=ALL_HEXES``,
     ``ELSET=BOUNDARY_HEXES`` (hexes with at least one boundary face) and the element-based
-    surface ``OUTER`` (every boundary face once, by face label). ``cell_data`` is accepted for a
-    uniform writer signature but not written. Raises ValueError for bad arguments.
+    surface ``OUTER`` (every boundary face once, by face label); with ``cell_data["solid"]``
+    (0-based input solid per hex) also ``ELSET=SOLID_k`` (k = solid + 1) per solid. Other cell
+    data is accepted for a uniform writer signature but not written. Raises ValueError for bad
+    arguments.
     """
     element_type = check_choice("element_type", element_type, ELEMENT_TYPES)
-    p, h, _ = prepare_hex_mesh(points, hexes, cell_data)
+    p, h, cells = prepare_hex_mesh(points, hexes, cell_data)
+    solid = solid_numbers_of(cells, len(h))
     heading = clean_title(heading)
     bf = boundary_faces(h)
     ids = np.arange(1, len(p) + 1, dtype=np.int64)
@@ -74,6 +81,13 @@ def write_abaqus(path, points, hexes, cell_data=None, element_type="C3D8", headi
         fh.write("*ELSET, ELSET=BOUNDARY_HEXES\n")
         for text in format_id_lines(bf.hexes + 1, _PER_LINE):
             fh.write(text)
+        if solid is not None:
+            order = np.argsort(solid, kind="stable")  # ids ascending within each solid
+            numbers, starts = np.unique(solid[order], return_index=True)
+            for k, part in zip(numbers.tolist(), np.split(order, starts[1:])):
+                fh.write(f"*ELSET, ELSET=SOLID_{k + 1}\n")
+                for text in format_id_lines(part + 1, _PER_LINE):
+                    fh.write(text)
         used = []
         for k, label in enumerate(FACE_LABELS):
             owners = bf.owner[bf.local == k]  # sorted: faces come by hex, then face

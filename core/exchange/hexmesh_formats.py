@@ -35,7 +35,10 @@ Numbers in text files are formatted with numpy by :func:`format_rows` (no Python
 value; 1M hexes take 1-3 s in every format, see ``bench/formats_speed.py``): floats in scientific
 notation, either the fewest of 15-17 significant digits that read back to the same double (Gmsh,
 medit: exact) or the format's fixed precision (Abaqus 13 digits, Nastran 10, LS-DYNA 9, each
-correctly rounded, as C's printf would). Cell data are written by vtk, vtu, gmsh and exodus only.
+correctly rounded, as C's printf would). Cell data are written by vtk, vtu, gmsh and exodus; the
+solver formats carry the input solid of each hex (``cell_data["solid"]``, :data:`SOLID_FIELD`)
+as an element set per solid (Abaqus ``SOLID_k``), a property or part per solid (Nastran PSOLID,
+LS-DYNA ``*PART``: the given id + the solid's number) or the hexahedra's reference (medit).
 """
 
 from __future__ import annotations
@@ -91,6 +94,27 @@ def prepare_hex_mesh(points, hexes, cell_data=None, max_id=np.iinfo(np.int32).ma
             raise ValueError(f"cell data {name!r} must be numeric, got {a.dtype}")
         out[name] = a
     return p, h, out
+
+
+#: the cell data array that numbers the input solid of each hex (0-based; the final stage's
+#: ``cell_data["solid"]``): the solver formats write one set, property or part per solid
+SOLID_FIELD = "solid"
+
+
+def solid_numbers_of(cell_data, limit):
+    """``(H,) int64`` 0-based solid number of every hex from ``cell_data[SOLID_FIELD]`` (a dict
+    from :func:`prepare_hex_mesh`), or None when it has none. ValueError unless the numbers are
+    whole, non-negative and below ``limit`` (the writer's room for ids)."""
+    values = cell_data.get(SOLID_FIELD)
+    if values is None:
+        return None
+    if values.dtype == bool or not (np.issubdtype(values.dtype, np.integer)
+                                    or np.all(values == np.round(values))):
+        raise ValueError(f"cell data {SOLID_FIELD!r} must hold whole solid numbers")
+    out = values.astype(np.int64)
+    if out.min() < 0 or out.max() >= limit:
+        raise ValueError(f"cell data {SOLID_FIELD!r} must lie in 0..{limit - 1}, got {out.min()}..{out.max()}")
+    return out
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,8 @@ Writer::
     MeshVersionFormatted 2          (double precision)
     Dimension 3
     Vertices        V, then "x y z ref" (ref 0)
-    Hexahedra       H, then "n1 ... n8 ref" (1-based, ref = hex_ref)
+    Hexahedra       H, then "n1 ... n8 ref" (1-based, ref = hex_ref, + the input solid's
+                    0-based number with cell_data["solid"])
     Quadrilaterals  B, then "q1 q2 q3 q4 1" (the boundary quads, ref 1)
     End
 
@@ -33,7 +34,8 @@ import numpy as np
 
 from ..errors import InputFormatError
 from ._util import atomic_open, display_name, read_bytes
-from .hexmesh_formats import boundary_faces, check_positive_id, format_rows, hex_centre_jacobian, prepare_hex_mesh
+from .hexmesh_formats import (boundary_faces, check_positive_id, format_rows, hex_centre_jacobian, prepare_hex_mesh,
+                              solid_numbers_of)
 
 EXTENSIONS = (".mesh",)
 MAX_REF = np.iinfo(np.int32).max
@@ -52,19 +54,22 @@ _FLIP = np.array([0, 3, 2, 1, 4, 7, 6, 5])  # same hexahedron, mirrored orientat
 def write_medit(path, points, hexes, cell_data=None, hex_ref=1):
     """Write an ASCII medit ``.mesh`` file (version 2, 3D) of hexahedra, atomically.
 
-    Every hexahedron gets the reference ``hex_ref`` (an int >= 1); the boundary quads are written
-    as ``Quadrilaterals`` with reference 1. ``cell_data`` is accepted but not written.
+    Every hexahedron gets the reference ``hex_ref`` (an int >= 1), or with ``cell_data["solid"]``
+    (0-based input solid per hex) ``hex_ref + solid``; the boundary quads are written as
+    ``Quadrilaterals`` with reference 1. Other cell data is accepted but not written.
     Raises ValueError for bad arguments.
     """
     hex_ref = check_positive_id("hex_ref", hex_ref, MAX_REF)
-    p, h, _ = prepare_hex_mesh(points, hexes, cell_data)
+    p, h, cells = prepare_hex_mesh(points, hexes, cell_data)
+    solid = solid_numbers_of(cells, MAX_REF - hex_ref + 1)
+    ref = np.full(len(h), hex_ref, dtype=np.int64) if solid is None else hex_ref + solid
     bf = boundary_faces(h)
     with atomic_open(path, "w") as fh:
         fh.write(f"MeshVersionFormatted 2\n\nDimension 3\n\nVertices\n{len(p)}\n")
         for text in format_rows("%r %r %r 0\n", [p[:, 0], p[:, 1], p[:, 2]]):
             fh.write(text)
         fh.write(f"\nHexahedra\n{len(h)}\n")
-        for text in format_rows("%d %d %d %d %d %d %d %d" + f" {hex_ref}\n", list((h + 1).T)):
+        for text in format_rows("%d %d %d %d %d %d %d %d %d\n", [*(h + 1).T, ref]):
             fh.write(text)
         fh.write(f"\nQuadrilaterals\n{len(bf.quads)}\n")
         for text in format_rows("%d %d %d %d 1\n", list((bf.quads + 1).T)):
