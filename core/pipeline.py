@@ -33,7 +33,9 @@ class HexMeshResult:
     """A hex mesh in input units with per-hex data and a JSON-safe report.
 
     ``points``: (V,3) float64 input units; ``hexes``: (H,8) int64, VTK_HEXAHEDRON order;
-    ``cell_data``: per-hex arrays (``scaled_jacobian``, ``kind``, ...); ``report``: plain dict.
+    ``cell_data``: per-hex arrays (``scaled_jacobian``; ``kind``, the dual or buffer kind of a
+    hex; the final stage's ``solid``, the 0-based number of the input solid the hex fills, see
+    :mod:`.solids`; the octree stage's ``level``); ``report``: plain dict.
     """
 
     points: np.ndarray
