@@ -146,8 +146,15 @@ def test_cavity_stays_empty_and_shell_is_one_volume():
     assert hex_components(result.hexes).max() == 0
     quads, _ = boundary_quads(result.hexes)
     assert quad_surface_components(quads).max() == 1  # outer and inner boundary
-    # the shell and its cavity are one solid
+    # the shell and its cavity are one solid; the solver files name its two surfaces
     assert not result.cell_data["solid"].any() and result.report["final"]["hexes_per_solid"] == [len(result.hexes)]
+    from core.exchange.hexmesh_formats import boundary_faces, boundary_surfaces
+
+    bf = boundary_faces(result.hexes)
+    surfaces = boundary_surfaces(result.points, result.hexes, bf, result.cell_data["solid"])
+    assert [s.name for s in surfaces] == ["SOLID_1_OUTER", "SOLID_1_CAVITY_1"]
+    radius = [np.linalg.norm(result.points[np.unique(bf.quads[s.faces])], axis=1) for s in surfaces]
+    assert np.all(np.abs(radius[0] - 1.0) < 0.02) and np.all(np.abs(radius[1] - 0.5) < 0.02)
 
 
 def _centre_of_shell(v, t, k):

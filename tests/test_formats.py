@@ -847,3 +847,80 @@ def test_solid_numbers_beyond_the_format_ids_are_refused(tmp_path):
     with pytest.raises(ValueError, match="solid"):
         write_hex_mesh(tmp_path / "m.bdf", SMALL.points, SMALL.hexes, {"solid": np.full(12, 99_999_999)})
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------------------------
+# the closed surfaces of the boundary (a cavity, several solids)
+
+
+def _grid(n, origin):
+    """``(points, hexes)`` of an n[0] x n[1] x n[2] grid of unit hexes at ``origin``."""
+    nx, ny, nz = n
+    idx = np.arange((nx + 1) * (ny + 1) * (nz + 1)).reshape(nx + 1, ny + 1, nz + 1)
+    g = np.stack(np.meshgrid(np.arange(nx + 1.0), np.arange(ny + 1.0), np.arange(nz + 1.0), indexing="ij"), -1)
+    i, j, k = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"))
+    hexes = np.stack([idx[i, j, k], idx[i + 1, j, k], idx[i + 1, j + 1, k], idx[i, j + 1, k],
+                      idx[i, j, k + 1], idx[i + 1, j, k + 1], idx[i + 1, j + 1, k + 1], idx[i, j + 1, k + 1]], 1)
+    return g.reshape(-1, 3) + origin, hexes
+
+
+def hollow_block_and_bar():
+    """A 3 x 3 x 3 block without its centre hex (a cavity of 6 faces, 54 outer faces) and,
+    apart from it, a 2 x 1 x 1 bar (10 faces), the bar's hexes last."""
+    p1, h1 = _grid((3, 3, 3), (0.0, 0.0, 0.0))
+    h1 = np.delete(h1, 13, axis=0)  # the centre hex (i = j = k = 1)
+    p2, h2 = _grid((2, 1, 1), (5.0, 0.0, 0.0))
+    return np.concatenate([p1, p2]), np.concatenate([h1, h2 + len(p1)]).astype(np.int64)
+
+
+def test_boundary_surfaces_are_named_by_their_volume():
+    points, hexes = hollow_block_and_bar()
+    bf = hf.boundary_faces(hexes)
+    found = {s.name: len(s.faces) for s in hf.boundary_surfaces(points, hexes, bf)}
+    assert found == {"SOLID_1_OUTER": 54, "SOLID_1_CAVITY_1": 6, "SOLID_2_OUTER": 10}
+    assert sorted(np.concatenate([s.faces for s in hf.boundary_surfaces(points, hexes, bf)]).tolist()) == \
+        list(range(len(bf.quads)))
+    # with solid numbers the names follow them: the bar is solid 0 here
+    solid = np.r_[np.ones(26, dtype=np.int32), np.zeros(2, dtype=np.int32)]
+    names = [s.name for s in hf.boundary_surfaces(points, hexes, bf, solid)]
+    assert names == ["SOLID_1_OUTER", "SOLID_2_OUTER", "SOLID_2_CAVITY_1"]
+    cavity = hf.boundary_surfaces(points, hexes, bf, solid)[2]
+    np.testing.assert_array_equal(np.unique(bf.quads[cavity.faces]), np.unique(_grid((3, 3, 3), (0, 0, 0))[1][13]))
+
+
+def _abaqus_surfaces(text):
+    """{surface name: set of sorted node tuples of its faces}, read through its element sets."""
+    elsets = {m.group(1): [int(x) for x in re.findall(r"\d+", m.group(2))]
+              for m in re.finditer(r"^\*ELSET, ELSET=(\w+)(?:, INTERNAL)?\n((?:[^*].*\n)*)", text, re.M)}
+    hexes = np.array([[int(x) for x in line.split(",")[1:]] for line in
+                      text.split("ELSET=ALL_HEXES\n", 1)[1].split("*", 1)[0].splitlines()]) - 1
+    out = {}
+    for m in re.finditer(r"^\*SURFACE, TYPE=ELEMENT, NAME=(\w+)\n((?:[^*].*\n)*)", text, re.M):
+        faces = []
+        for line in m.group(2).splitlines():
+            elset, label = (f.strip() for f in line.split(","))
+            owners = np.array(elsets[elset]) - 1
+            faces.append(hexes[owners][:, np.array(ABAQUS_FACES[label]) - 1])
+        out[m.group(1)] = keys(np.concatenate(faces))
+    return out
+
+
+def test_abaqus_and_lsdyna_write_each_closed_surface(tmp_path):
+    points, hexes = hollow_block_and_bar()
+    bf = hf.boundary_faces(hexes)
+    expected = {s.name: keys(bf.quads[s.faces]) for s in hf.boundary_surfaces(points, hexes, bf)}
+    write_hex_mesh(tmp_path / "m.inp", points, hexes)
+    found = _abaqus_surfaces((tmp_path / "m.inp").read_text())
+    assert found == {"OUTER": keys(bf.quads), **expected}
+    write_hex_mesh(tmp_path / "m.k", points, hexes)
+    text = (tmp_path / "m.k").read_text()
+    sets = re.findall(r"^\*SET_SEGMENT_TITLE\n\$# title\n(\w+)\n\$#.*\n(.{10})\n\$#.*\n((?:[ \d]{40}\n)*)", text, re.M)
+    assert [(title, int(sid)) for title, sid, _ in sets] == [
+        ("OUTER", 1), ("SOLID_1_OUTER", 2), ("SOLID_1_CAVITY_1", 3), ("SOLID_2_OUTER", 4)]
+    for (title, _, rows), surface in zip(sets[1:], hf.boundary_surfaces(points, hexes, bf)):
+        seg = np.array([[int(f) for f in _fields(row, 10)] for row in rows.splitlines()]) - 1
+        assert title == surface.name and keys(seg) == expected[title]
+        assert_outward(points, seg, bf.owner[surface.faces], hexes)  # a cavity's faces point into it
+    # one closed surface: OUTER alone, as before
+    write_hex_mesh(tmp_path / "one.inp", SMALL.points, SMALL.hexes)
+    assert list(_abaqus_surfaces((tmp_path / "one.inp").read_text())) == ["OUTER"]

@@ -10,6 +10,8 @@ Layout (a flat input file without parts, so it can be ``*INCLUDE``-d or imported
     *ELSET, ELSET=SOLID_k                   hexes of input solid k - 1 (cell_data["solid"])
     *ELSET, ELSET=_OUTER_Sk, INTERNAL       boundary hexes whose face Sk is on the boundary
     *SURFACE, TYPE=ELEMENT, NAME=OUTER      _OUTER_Sk, Sk       (k = 1..6, non-empty ones)
+    *SURFACE, TYPE=ELEMENT, NAME=SOLID_k_OUTER / SOLID_k_CAVITY_j   each closed surface of the
+                                            boundary, when there are several (same layout)
 
 Node order: Abaqus C3D8 / C3D8R / C3D8I use the VTK_HEXAHEDRON order, so connectivity is written
 as given. Face labels (1-based Abaqus nodes): S1 = 1-2-3-4, S2 = 5-8-7-6, S3 = 1-5-6-2,
@@ -29,6 +31,7 @@ import numpy as np
 from ._util import atomic_open
 from .hexmesh_formats import (
     boundary_faces,
+    boundary_surfaces,
     check_choice,
     clean_title,
     format_id_lines,
@@ -44,6 +47,23 @@ FACE_LABELS = ("S1", "S2", "S3", "S4", "S5", "S6")
 _PER_LINE = 16  # Abaqus data lines hold at most 16 entries
 
 
+def _write_surface(fh, name, owner, local):
+    """An element-based ``*SURFACE`` ``name`` of the faces ``(owner hex, local face)`` (sorted by
+    hex, then face), through one internal element set ``_<name>_Sk`` per face label."""
+    used = []
+    for k, label in enumerate(FACE_LABELS):
+        owners = owner[local == k]
+        if len(owners) == 0:
+            continue
+        used.append(label)
+        fh.write(f"*ELSET, ELSET=_{name}_{label}, INTERNAL\n")
+        for text in format_id_lines(owners + 1, _PER_LINE):
+            fh.write(text)
+    fh.write(f"*SURFACE, TYPE=ELEMENT, NAME={name}\n")
+    for label in used:
+        fh.write(f"_{name}_{label}, {label}\n")
+
+
 def write_abaqus(path, points, hexes, cell_data=None, element_type="C3D8", heading=None):
     """Write an Abaqus ``.inp`` file of hexahedra with boundary sets and surface, atomically.
 
@@ -51,9 +71,11 @@ def write_abaqus(path, points, hexes, cell_data=None, element_type="C3D8", headi
     ``NSET=BOUNDARY_NODES`` (nodes on the boundary), ``ELSET=ALL_HEXES``,
     ``ELSET=BOUNDARY_HEXES`` (hexes with at least one boundary face) and the element-based
     surface ``OUTER`` (every boundary face once, by face label); with ``cell_data["solid"]``
-    (0-based input solid per hex) also ``ELSET=SOLID_k`` (k = solid + 1) per solid. Other cell
-    data is accepted for a uniform writer signature but not written. Raises ValueError for bad
-    arguments.
+    (0-based input solid per hex) also ``ELSET=SOLID_k`` (k = solid + 1) per solid. A boundary
+    of several closed surfaces (several solids, a cavity) gets one more surface each, named by
+    :func:`.hexmesh_formats.boundary_surfaces` (``SOLID_k_OUTER``, ``SOLID_k_CAVITY_j``: load
+    a cavity or one part alone). Other cell data is accepted for a uniform writer signature but
+    not written. Raises ValueError for bad arguments.
     """
     element_type = check_choice("element_type", element_type, ELEMENT_TYPES)
     p, h, cells = prepare_hex_mesh(points, hexes, cell_data)
@@ -88,15 +110,8 @@ def write_abaqus(path, points, hexes, cell_data=None, element_type="C3D8", headi
                 fh.write(f"*ELSET, ELSET=SOLID_{k + 1}\n")
                 for text in format_id_lines(part + 1, _PER_LINE):
                     fh.write(text)
-        used = []
-        for k, label in enumerate(FACE_LABELS):
-            owners = bf.owner[bf.local == k]  # sorted: faces come by hex, then face
-            if len(owners) == 0:
-                continue
-            used.append(label)
-            fh.write(f"*ELSET, ELSET=_OUTER_{label}, INTERNAL\n")
-            for text in format_id_lines(owners + 1, _PER_LINE):
-                fh.write(text)
-        fh.write("*SURFACE, TYPE=ELEMENT, NAME=OUTER\n")
-        for label in used:
-            fh.write(f"_OUTER_{label}, {label}\n")
+        _write_surface(fh, "OUTER", bf.owner, bf.local)
+        surfaces = boundary_surfaces(p, h, bf, solid)
+        if len(surfaces) > 1:  # the closed surfaces one by one (a cavity, each solid's outside)
+            for surface in surfaces:
+                _write_surface(fh, surface.name, bf.owner[surface.faces], bf.local[surface.faces])

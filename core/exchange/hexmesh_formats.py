@@ -18,9 +18,11 @@ format     extensions            what is written
 vtk        .vtk                  legacy UNSTRUCTURED_GRID, cell data (:mod:`.vtk`)
 vtu        .vtu                  VTK XML, cell data (:mod:`.vtu`)
 abaqus     .inp                  nodes, C3D8/C3D8R/C3D8I, node/element sets, OUTER surface
+                                 (and one per closed surface, :func:`boundary_surfaces`)
 gmsh       .msh                  4.1 (ASCII/binary) or 2.2; "volume"/"boundary" groups, data
 nastran    .bdf .nas             GRID*, CHEXA, PSOLID, SET1 of boundary grids/elements
 lsdyna     .k .key               *NODE, *ELEMENT_SOLID, *PART, node/solid/segment sets
+                                 (a segment set per closed surface too)
 medit      .mesh                 Vertices, Hexahedra, boundary Quadrilaterals (ref 1)
 exodus     .exo .e               HEX8 block, node set, side set, element variables (netCDF4)
 =========  ====================  ==========================================================
@@ -167,6 +169,52 @@ def boundary_faces(hexes):
     return BoundaryFaces(
         quads=bq, owner=owner, local=face % 6, nodes=np.unique(bq), hexes=np.unique(owner)
     )
+
+
+@dataclass(frozen=True)
+class BoundarySurface:
+    """One closed surface of a mesh boundary: ``name`` (``SOLID_k_OUTER`` or
+    ``SOLID_k_CAVITY_j``, 1-based) and ``faces`` (sorted indices into a :class:`BoundaryFaces`'
+    arrays)."""
+
+    name: str
+    faces: np.ndarray
+
+
+def boundary_surfaces(points, hexes, bf, solid=None):
+    """The boundary ``bf`` (:func:`boundary_faces` of ``hexes``) as its closed surfaces (quads
+    connected through edges), named after the volume they bound: within each volume the surface
+    with the largest bounding box is its outer one (``SOLID_k_OUTER``), the others are its
+    cavities (``SOLID_k_CAVITY_1``, ... by decreasing bounding box). A volume is a solid of
+    ``solid`` ((H,) 0-based numbers, e.g. ``cell_data["solid"]``; k = number + 1) or, without
+    it, a face-connected component of the hexes (k in the order of their lowest hex index).
+    Returns a list ordered by k, outer surface first."""
+    from ..topology import hex_components, quad_surface_components
+
+    comp = quad_surface_components(bf.quads)
+    n = int(comp.max()) + 1 if comp.size else 0
+    if n == 1 and solid is None:  # one closed surface: one volume (no component labelling needed)
+        return [BoundarySurface("SOLID_1_OUTER", np.arange(len(comp)))]
+    volume = hex_components(hexes) if solid is None else np.asarray(solid, dtype=np.int64)
+    first = np.full(n, len(comp), dtype=np.int64)
+    np.minimum.at(first, comp, np.arange(len(comp)))
+    comp_volume = volume[bf.owner[first]]
+    corners = np.asarray(points, dtype=np.float64)[bf.quads]  # (B, 4, 3)
+    lo = np.full((n, 3), np.inf)
+    hi = np.full((n, 3), -np.inf)
+    np.minimum.at(lo, comp, corners.min(axis=1))
+    np.maximum.at(hi, comp, corners.max(axis=1))
+    diagonal = np.linalg.norm(hi - lo, axis=1)
+    order = np.lexsort((first, -diagonal, comp_volume))
+    faces_of = np.split(np.argsort(comp, kind="stable"), np.cumsum(np.bincount(comp, minlength=n))[:-1])
+    out, cavities = [], {}
+    for c in order.tolist():
+        v = int(comp_volume[c])
+        j = cavities.get(v)
+        cavities[v] = 0 if j is None else j + 1
+        name = f"SOLID_{v + 1}_OUTER" if j is None else f"SOLID_{v + 1}_CAVITY_{j + 1}"
+        out.append(BoundarySurface(name, faces_of[c]))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------

@@ -11,6 +11,8 @@ Keywords and card formats (``$#`` comment lines name the columns)::
     *SET_NODE_LIST_TITLE         BOUNDARY_NODES; SID I10; 8 node ids x I10 per card
     *SET_SOLID_TITLE             BOUNDARY_HEXES; SID I10; 8 element ids x I10 per card
     *SET_SEGMENT_TITLE           OUTER; SID I10; N1..N4 x I10 per segment
+    *SET_SEGMENT_TITLE           SOLID_k_OUTER / SOLID_k_CAVITY_j, SID 2, 3, ...: each closed
+                                 surface of the boundary, when there are several
     *END
 
 Node order: ``*ELEMENT_SOLID`` 8-node hexes use the VTK_HEXAHEDRON order (N1-N4 one face,
@@ -30,6 +32,7 @@ import numpy as np
 from ._util import atomic_open
 from .hexmesh_formats import (
     boundary_faces,
+    boundary_surfaces,
     check_positive_id,
     clean_title,
     format_id_lines,
@@ -60,8 +63,11 @@ def write_lsdyna(path, points, hexes, cell_data=None, part_id=1, title=None):
     ``part_id`` too, not defined here); with ``cell_data["solid"]`` (0-based input solid per
     hex) those of solid k to part ``part_id + k`` (section and material ``part_id + k``, one
     ``*PART`` per solid that has hexes). Sets (id 1 each): ``*SET_NODE_LIST`` BOUNDARY_NODES,
-    ``*SET_SOLID`` BOUNDARY_HEXES and ``*SET_SEGMENT`` OUTER (the boundary quads, outward). Other
-    cell data is accepted but not written. Raises ValueError for bad arguments.
+    ``*SET_SOLID`` BOUNDARY_HEXES and ``*SET_SEGMENT`` OUTER (the boundary quads, outward); a
+    boundary of several closed surfaces gets one more ``*SET_SEGMENT`` each (ids 2, 3, ...,
+    titles from :func:`.hexmesh_formats.boundary_surfaces`: ``SOLID_k_OUTER``,
+    ``SOLID_k_CAVITY_j``). Other cell data is accepted but not written. Raises ValueError for
+    bad arguments.
     """
     part_id = check_positive_id("part_id", part_id, MAX_ID)
     p, h, cells = prepare_hex_mesh(points, hexes, cell_data, max_id=MAX_ID)
@@ -101,4 +107,10 @@ def write_lsdyna(path, points, hexes, cell_data=None, part_id=1, title=None):
         _set_header(fh, "SET_SEGMENT", "OUTER", SET_ID, ["n1", "n2", "n3", "n4"])
         for text in format_rows("%10d%10d%10d%10d\n", list((bf.quads + 1).T)):
             fh.write(text)
+        surfaces = boundary_surfaces(p, h, bf, solid)
+        if len(surfaces) > 1:  # the closed surfaces one by one (a cavity, each solid's outside)
+            for sid, surface in enumerate(surfaces, start=SET_ID + 1):
+                _set_header(fh, "SET_SEGMENT", surface.name, sid, ["n1", "n2", "n3", "n4"])
+                for text in format_rows("%10d%10d%10d%10d\n", list((bf.quads[surface.faces] + 1).T)):
+                    fh.write(text)
         fh.write("*END\n")
