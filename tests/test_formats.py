@@ -924,3 +924,29 @@ def test_abaqus_and_lsdyna_write_each_closed_surface(tmp_path):
     # one closed surface: OUTER alone, as before
     write_hex_mesh(tmp_path / "one.inp", SMALL.points, SMALL.hexes)
     assert list(_abaqus_surfaces((tmp_path / "one.inp").read_text())) == ["OUTER"]
+
+
+def test_exodus_writes_a_side_set_per_closed_surface(tmp_path):
+    netCDF4 = pytest.importorskip("netCDF4")
+    from core.exchange.exodus import SIDE_OF_FACE
+
+    points, hexes = hollow_block_and_bar()
+    bf = hf.boundary_faces(hexes)
+    surfaces = hf.boundary_surfaces(points, hexes, bf)
+    path = tmp_path / "m.exo"
+    write_hex_mesh(path, points, hexes)
+    face_of_side = np.argsort(SIDE_OF_FACE)  # side 1..6 -> HEX_FACES index
+    with netCDF4.Dataset(path) as nc:
+        names = [b"".join(row.compressed()).decode() for row in nc["ss_names"][:]]
+        assert names == ["OUTER"] + [s.name for s in surfaces]
+        assert nc["ss_prop1"][:].tolist() == [1, 2, 3, 4]
+        for k, name in enumerate(names, start=1):
+            owner = np.asarray(nc[f"elem_ss{k}"][:]) - 1
+            side = np.asarray(nc[f"side_ss{k}"][:])
+            faces = hexes[owner[:, None], np.array(HEX_FACES)[face_of_side[side - 1]]]
+            want = bf.quads if k == 1 else bf.quads[surfaces[k - 2].faces]
+            assert keys(faces) == keys(want), name
+    if _has("vtkmodules.vtkIOExodus"):
+        from vtkmodules.vtkIOExodus import vtkExodusIIReader
+
+        assert _vtk_exodus(path)["names"][vtkExodusIIReader.SIDE_SET] == names  # as ParaView reads it

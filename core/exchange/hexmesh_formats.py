@@ -25,6 +25,7 @@ lsdyna     .k .key               *NODE, *ELEMENT_SOLID, *PART, node/solid/segmen
                                  (a segment set per closed surface too)
 medit      .mesh                 Vertices, Hexahedra, boundary Quadrilaterals (ref 1)
 exodus     .exo .e               HEX8 block, node set, side set, element variables (netCDF4)
+                                 (a side set per closed surface too)
 =========  ====================  ==========================================================
 
 :func:`write_hex_mesh` dispatches on the extension (or ``format=``), :func:`read_hex_mesh`
