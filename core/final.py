@@ -241,8 +241,8 @@ def _hex_solids(best):
     positions[:n_core_points] = c.points[best.core_node_dual]
     comp = hex_components(hexes)
     _, comp_solid = component_solids(comp, hexes, depth, positions, c.dist, c.shell_solid, c.tri_shell)
-    # a solid's id is its outer shell's, so the shell's number is the solid's; components come
-    # in label order (``first`` is sorted by component)
+    # a solid's id is its outer shell's, so that shell's number is the solid's; the solids come
+    # per component, in label order
     return solid_numbers(c.shell_solid)[comp_solid][comp].astype(np.int32)
 
 

@@ -79,7 +79,7 @@ def write_abaqus(path, points, hexes, cell_data=None, element_type="C3D8", headi
     """
     element_type = check_choice("element_type", element_type, ELEMENT_TYPES)
     p, h, cells = prepare_hex_mesh(points, hexes, cell_data)
-    solid = solid_numbers_of(cells, len(h))
+    solid = solid_numbers_of(cells, np.iinfo(np.int32).max)  # names only: any int32 number
     heading = clean_title(heading)
     bf = boundary_faces(h)
     ids = np.arange(1, len(p) + 1, dtype=np.int64)

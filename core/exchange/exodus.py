@@ -70,7 +70,7 @@ def write_exodus(path, points, hexes, cell_data=None, title=None):
         if len(name) > LEN_NAME - 1 or not name.isascii():
             raise ValueError(f"cell data name {name!r} must be at most {LEN_NAME - 1} ASCII characters for Exodus")
     title = clean_title(title)
-    solid = solid_numbers_of(cell_data, len(h))
+    solid = solid_numbers_of(cell_data, np.iinfo(np.int32).max)  # side set names only
     netCDF4 = _netcdf4()
     bf = boundary_faces(h)
     surfaces = boundary_surfaces(p, h, bf, solid)
