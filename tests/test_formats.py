@@ -950,3 +950,32 @@ def test_exodus_writes_a_side_set_per_closed_surface(tmp_path):
         from vtkmodules.vtkIOExodus import vtkExodusIIReader
 
         assert _vtk_exodus(path)["names"][vtkExodusIIReader.SIDE_SET] == names  # as ParaView reads it
+
+
+@pytest.mark.parametrize("variant", ["4.1", "4.1-binary"])
+def test_msh_has_a_physical_group_per_volume_and_closed_surface(tmp_path, variant):
+    points, hexes = hollow_block_and_bar()
+    bf = hf.boundary_faces(hexes)
+    kind = (np.arange(len(hexes)) % 3).astype(np.int32)
+    path = tmp_path / "m.msh"
+    write_hex_mesh(path, points, hexes, {"kind": kind}, **MSH_VARIANTS[variant])
+    g = _gmsh_read(path)
+    assert g["groups"] == {"volume": (3, 1, 28), "boundary": (2, 2, 70), "SOLID_1": (3, 3, 26), "SOLID_2": (3, 4, 2),
+                           "SOLID_1_OUTER": (2, 5, 54), "SOLID_1_CAVITY_1": (2, 6, 6), "SOLID_2_OUTER": (2, 7, 10)}
+    np.testing.assert_array_equal(g["points"], points)
+    # elements come per entity; their tags are still index + 1 (hexes), H + 1 + face (quads)
+    np.testing.assert_array_equal(g["hexes"], hexes[g["hexes_tags"] - 1])
+    np.testing.assert_array_equal(g["quads"], bf.quads[g["quads_tags"] - len(hexes) - 1])
+    assert sorted(g["hexes_tags"].tolist()) == list(range(1, 29))
+    got = g["views"]["kind"]
+    assert [got[t] for t in range(1, 29)] == kind.astype(float).tolist()
+    meshio = pytest.importorskip("meshio")
+    m = meshio.read(path)
+    assert len(meshio_cells(m, "hexahedron")) == 28 and len(meshio_cells(m, "quad")) == 70
+    # with solid numbers the groups follow them (the bar is solid 0 here)
+    solid = np.r_[np.ones(26, dtype=np.int32), np.zeros(2, dtype=np.int32)]
+    write_hex_mesh(path, points, hexes, {"solid": solid}, **MSH_VARIANTS[variant])
+    g = _gmsh_read(path)
+    assert {k: v[2] for k, v in g["groups"].items()} == {
+        "volume": 28, "boundary": 70, "SOLID_1": 2, "SOLID_2": 26, "SOLID_1_OUTER": 10, "SOLID_2_OUTER": 54,
+        "SOLID_2_CAVITY_1": 6}

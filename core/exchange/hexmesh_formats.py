@@ -20,6 +20,7 @@ vtu        .vtu                  VTK XML, cell data (:mod:`.vtu`)
 abaqus     .inp                  nodes, C3D8/C3D8R/C3D8I, node/element sets, OUTER surface
                                  (and one per closed surface, :func:`boundary_surfaces`)
 gmsh       .msh                  4.1 (ASCII/binary) or 2.2; "volume"/"boundary" groups, data
+                                 (4.1: a group per volume and per closed surface too)
 nastran    .bdf .nas             GRID*, CHEXA, PSOLID, SET1 of boundary grids/elements
 lsdyna     .k .key               *NODE, *ELEMENT_SOLID, *PART, node/solid/segment sets
                                  (a segment set per closed surface too)
@@ -175,11 +176,22 @@ def boundary_faces(hexes):
 @dataclass(frozen=True)
 class BoundarySurface:
     """One closed surface of a mesh boundary: ``name`` (``SOLID_k_OUTER`` or
-    ``SOLID_k_CAVITY_j``, 1-based) and ``faces`` (sorted indices into a :class:`BoundaryFaces`'
-    arrays)."""
+    ``SOLID_k_CAVITY_j``, 1-based), ``faces`` (sorted indices into a :class:`BoundaryFaces`'
+    arrays) and ``volume``, the 0-based number of the volume it bounds (k - 1, see
+    :func:`hex_volumes`)."""
 
     name: str
     faces: np.ndarray
+    volume: int = 0
+
+
+def hex_volumes(hexes, solid=None):
+    """(H,) int64 0-based volume number of every hex: ``solid`` (e.g. ``cell_data["solid"]``)
+    when given, else the face-connected components of ``hexes`` (numbered in the order of their
+    lowest hex index)."""
+    from ..topology import hex_components
+
+    return hex_components(hexes) if solid is None else np.asarray(solid, dtype=np.int64)
 
 
 def boundary_surfaces(points, hexes, bf, solid=None):
@@ -188,15 +200,15 @@ def boundary_surfaces(points, hexes, bf, solid=None):
     with the largest bounding box is its outer one (``SOLID_k_OUTER``), the others are its
     cavities (``SOLID_k_CAVITY_1``, ... by decreasing bounding box). A volume is a solid of
     ``solid`` ((H,) 0-based numbers, e.g. ``cell_data["solid"]``; k = number + 1) or, without
-    it, a face-connected component of the hexes (k in the order of their lowest hex index).
-    Returns a list ordered by k, outer surface first."""
-    from ..topology import hex_components, quad_surface_components
+    it, a face-connected component of the hexes (k in the order of their lowest hex index;
+    :func:`hex_volumes`). Returns a list ordered by k, outer surface first."""
+    from ..topology import quad_surface_components
 
     comp = quad_surface_components(bf.quads)
     n = int(comp.max()) + 1 if comp.size else 0
     if n == 1 and solid is None:  # one closed surface: one volume (no component labelling needed)
         return [BoundarySurface("SOLID_1_OUTER", np.arange(len(comp)))]
-    volume = hex_components(hexes) if solid is None else np.asarray(solid, dtype=np.int64)
+    volume = hex_volumes(hexes, solid)
     first = np.full(n, len(comp), dtype=np.int64)
     np.minimum.at(first, comp, np.arange(len(comp)))
     comp_volume = volume[bf.owner[first]]
@@ -214,7 +226,7 @@ def boundary_surfaces(points, hexes, bf, solid=None):
         j = cavities.get(v)
         cavities[v] = 0 if j is None else j + 1
         name = f"SOLID_{v + 1}_OUTER" if j is None else f"SOLID_{v + 1}_CAVITY_{j + 1}"
-        out.append(BoundarySurface(name, faces_of[c]))
+        out.append(BoundarySurface(name, faces_of[c], v))
     return out
 
 
