@@ -154,8 +154,10 @@ def write_report(path: str, report: dict) -> None:
 def summary_line(report: dict, output: str) -> str:
     """The one line printed after meshing: counts, quality, time and the output file."""
     r = report
+    per_solid = (r.get("final") or {}).get("hexes_per_solid") or []
+    solids = f" in {len(per_solid)} solids ({' + '.join(map(str, per_solid))})" if len(per_solid) > 1 else ""
     return (
-        f"{r['n_hexes']} hexes, {r['n_vertices']} vertices, min SJ {r['min_sj']:.4f}, "
+        f"{r['n_hexes']} hexes{solids}, {r['n_vertices']} vertices, min SJ {r['min_sj']:.4f}, "
         f"mean SJ {r['mean_sj']:.4f}, {r['seconds_total']:.2f} s -> {output}"
     )
 

@@ -282,3 +282,12 @@ def test_blender_command_writes_every_core_format_without_blender(tmp_path, sphe
         assert got == code and message in text and "Traceback" not in text, (args, got, text)
     assert (tmp_path / "old.json").read_text() == "keep"
     assert not (tmp_path / "x.vtk").exists()
+
+
+def test_summary_line_names_the_solids_when_there_are_several():
+    report = {"n_hexes": 30, "n_vertices": 64, "min_sj": 0.61234, "mean_sj": 0.8, "seconds_total": 1.5}
+    assert core_cli.summary_line(report, "x.inp") == "30 hexes, 64 vertices, min SJ 0.6123, mean SJ 0.8000, 1.50 s -> x.inp"
+    report["final"] = {"hexes_per_solid": [30]}
+    assert core_cli.summary_line(report, "x.inp").startswith("30 hexes, 64 vertices")
+    report["final"] = {"hexes_per_solid": [12, 18]}
+    assert core_cli.summary_line(report, "x.inp").startswith("30 hexes in 2 solids (12 + 18), 64 vertices, ")
