@@ -979,3 +979,20 @@ def test_msh_has_a_physical_group_per_volume_and_closed_surface(tmp_path, varian
     assert {k: v[2] for k, v in g["groups"].items()} == {
         "volume": 28, "boundary": 70, "SOLID_1": 2, "SOLID_2": 26, "SOLID_1_OUTER": 10, "SOLID_2_OUTER": 54,
         "SOLID_2_CAVITY_1": 6}
+
+
+def test_medit_boundary_references_are_the_closed_surfaces(tmp_path):
+    from core.exchange.medit import read_medit_data
+
+    points, hexes = hollow_block_and_bar()
+    bf = hf.boundary_faces(hexes)
+    surfaces = hf.boundary_surfaces(points, hexes, bf)
+    path = tmp_path / "m.mesh"
+    write_hex_mesh(path, points, hexes)
+    d = read_medit_data(path)
+    assert keys(d["quads"]) == keys(bf.quads)
+    for i, surface in enumerate(surfaces, start=1):  # SOLID_1_OUTER 1, SOLID_1_CAVITY_1 2, SOLID_2_OUTER 3
+        assert keys(d["quads"][d["quad_ref"] == i]) == keys(bf.quads[surface.faces]), surface.name
+    assert set(d["quad_ref"].tolist()) == {1, 2, 3}
+    write_hex_mesh(path, SMALL.points, SMALL.hexes)  # one closed surface: ref 1, as before
+    assert set(read_medit_data(path)["quad_ref"].tolist()) == {1}

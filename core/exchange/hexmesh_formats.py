@@ -24,7 +24,8 @@ gmsh       .msh                  4.1 (ASCII/binary) or 2.2; "volume"/"boundary" 
 nastran    .bdf .nas             GRID*, CHEXA, PSOLID, SET1 of boundary grids/elements
 lsdyna     .k .key               *NODE, *ELEMENT_SOLID, *PART, node/solid/segment sets
                                  (a segment set per closed surface too)
-medit      .mesh                 Vertices, Hexahedra, boundary Quadrilaterals (ref 1)
+medit      .mesh                 Vertices, Hexahedra, boundary Quadrilaterals (ref 1; one
+                                 ref per closed surface when there are several)
 exodus     .exo .e               HEX8 block, node set, side set, element variables (netCDF4)
                                  (a side set per closed surface too)
 =========  ====================  ==========================================================

@@ -8,7 +8,9 @@ Writer::
     Vertices        V, then "x y z ref" (ref 0)
     Hexahedra       H, then "n1 ... n8 ref" (1-based, ref = hex_ref, + the input solid's
                     0-based number with cell_data["solid"])
-    Quadrilaterals  B, then "q1 q2 q3 q4 1" (the boundary quads, ref 1)
+    Quadrilaterals  B, then "q1 q2 q3 q4 ref" (the boundary quads, ref 1; where the boundary
+                    has several closed surfaces, ref i for the i-th of
+                    hexmesh_formats.boundary_surfaces: SOLID_1_OUTER first)
     End
 
 Node order: medit ``Hexahedra`` use the VTK_HEXAHEDRON order (n1-n4 one face, n5-n8 the
@@ -34,8 +36,8 @@ import numpy as np
 
 from ..errors import InputFormatError
 from ._util import atomic_open, display_name, read_bytes
-from .hexmesh_formats import (boundary_faces, check_positive_id, format_rows, hex_centre_jacobian, prepare_hex_mesh,
-                              solid_numbers_of)
+from .hexmesh_formats import (boundary_faces, boundary_surfaces, check_positive_id, format_rows, hex_centre_jacobian,
+                              prepare_hex_mesh, solid_numbers_of)
 
 EXTENSIONS = (".mesh",)
 MAX_REF = np.iinfo(np.int32).max
@@ -56,7 +58,10 @@ def write_medit(path, points, hexes, cell_data=None, hex_ref=1):
 
     Every hexahedron gets the reference ``hex_ref`` (an int >= 1), or with ``cell_data["solid"]``
     (0-based input solid per hex) ``hex_ref + solid``; the boundary quads are written as
-    ``Quadrilaterals`` with reference 1. Other cell data is accepted but not written.
+    ``Quadrilaterals`` with reference 1, or, where the boundary has several closed surfaces,
+    with the 1-based position of their surface in
+    :func:`.hexmesh_formats.boundary_surfaces` (``SOLID_1_OUTER`` first, then its cavities,
+    then the next solid's). Other cell data is accepted but not written.
     Raises ValueError for bad arguments.
     """
     hex_ref = check_positive_id("hex_ref", hex_ref, MAX_REF)
@@ -71,8 +76,13 @@ def write_medit(path, points, hexes, cell_data=None, hex_ref=1):
         fh.write(f"\nHexahedra\n{len(h)}\n")
         for text in format_rows("%d %d %d %d %d %d %d %d %d\n", [*(h + 1).T, ref]):
             fh.write(text)
+        quad_ref = np.ones(len(bf.quads), dtype=np.int64)
+        surfaces = boundary_surfaces(p, h, bf, solid)
+        if len(surfaces) > 1:
+            for i, surface in enumerate(surfaces, start=1):
+                quad_ref[surface.faces] = i
         fh.write(f"\nQuadrilaterals\n{len(bf.quads)}\n")
-        for text in format_rows("%d %d %d %d 1\n", list((bf.quads + 1).T)):
+        for text in format_rows("%d %d %d %d %d\n", [*(bf.quads + 1).T, quad_ref]):
             fh.write(text)
         fh.write("\nEnd\n")
 
