@@ -11,7 +11,7 @@ Typical use, from the Python console or a ``blender --background`` script::
 * :func:`mesh_object` meshes an object's evaluated mesh (modifiers applied) in world space and
   returns ``(cage_object, report)``. Keyword settings are those of ``core.settings.Settings``
   (``resolution``, ``cell_size`` in scene units, ``target_hexes``, ``stage``,
-  ``quality_target``, ``time_budget`` in seconds, ...). Errors are ``core.errors.HexMeshError``
+  ``quality_target``, ``time_budget`` in work seconds, ...). Errors are ``core.errors.HexMeshError``
   (bad input, cancelled) or ``ValueError`` (bad settings), each with a one-line message; on any
   error nothing is created and the scene is left as it was.
 * The cage is named ``<source>_hex``, links back through ``cage.hexmesh.source``, and replaces
