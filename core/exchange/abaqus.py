@@ -36,6 +36,7 @@ from .hexmesh_formats import (
     clean_title,
     format_id_lines,
     format_rows,
+    indices_by_label,
     prepare_hex_mesh,
     solid_numbers_of,
 )
@@ -104,9 +105,8 @@ def write_abaqus(path, points, hexes, cell_data=None, element_type="C3D8", headi
         for text in format_id_lines(bf.hexes + 1, _PER_LINE):
             fh.write(text)
         if solid is not None:
-            order = np.argsort(solid, kind="stable")  # ids ascending within each solid
-            numbers, starts = np.unique(solid[order], return_index=True)
-            for k, part in zip(numbers.tolist(), np.split(order, starts[1:])):
+            numbers, label = np.unique(solid, return_inverse=True)
+            for k, part in zip(numbers.tolist(), indices_by_label(label, numbers.size)):
                 fh.write(f"*ELSET, ELSET=SOLID_{k + 1}\n")
                 for text in format_id_lines(part + 1, _PER_LINE):
                     fh.write(text)

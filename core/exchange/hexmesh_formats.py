@@ -174,6 +174,13 @@ def boundary_faces(hexes):
     )
 
 
+def indices_by_label(label, n):
+    """``[sorted indices i with label[i] == k for k in 0..n-1]`` (``label`` (m,) ints in
+    ``0..n-1``; one stable sort)."""
+    label = np.asarray(label, dtype=np.int64)
+    return np.split(np.argsort(label, kind="stable"), np.cumsum(np.bincount(label, minlength=n))[:-1])
+
+
 @dataclass(frozen=True)
 class BoundarySurface:
     """One closed surface of a mesh boundary: ``name`` (``SOLID_k_OUTER`` or
@@ -220,7 +227,7 @@ def boundary_surfaces(points, hexes, bf, solid=None):
     np.maximum.at(hi, comp, corners.max(axis=1))
     diagonal = np.linalg.norm(hi - lo, axis=1)
     order = np.lexsort((first, -diagonal, comp_volume))
-    faces_of = np.split(np.argsort(comp, kind="stable"), np.cumsum(np.bincount(comp, minlength=n))[:-1])
+    faces_of = indices_by_label(comp, n)
     out, cavities = [], {}
     for c in order.tolist():
         v = int(comp_volume[c])

@@ -30,7 +30,7 @@ import numpy as np
 
 from ._util import atomic_open
 from .hexmesh_formats import (boundary_faces, boundary_surfaces, check_choice, format_rows, hex_volumes,
-                              prepare_hex_mesh, solid_numbers_of)
+                              indices_by_label, prepare_hex_mesh, solid_numbers_of)
 
 EXTENSIONS = (".msh",)
 VERSIONS = ("4.1", "2.2")
@@ -62,12 +62,6 @@ class _Layout:
     surfaces: list
 
 
-def _groups(label, n):
-    """``[indices with label k]`` for k in 0..n-1, each sorted (one stable sort)."""
-    order = np.argsort(label, kind="stable")
-    return np.split(order, np.cumsum(np.bincount(label, minlength=n))[:-1])
-
-
 def _layout(p, h, bf, solid):
     """One volume and one surface entity (physicals "volume" and "boundary") when the boundary
     is one closed surface; else one volume entity per volume and one surface entity per closed
@@ -86,8 +80,8 @@ def _layout(p, h, bf, solid):
     node_volume[node_volume == numbers.size] = 0
     tag = BOUNDARY_TAG + 1
     volumes = []
-    hexes_of = _groups(np.searchsorted(numbers, volume), numbers.size)
-    nodes_of = _groups(node_volume, numbers.size)
+    hexes_of = indices_by_label(np.searchsorted(numbers, volume), numbers.size)
+    nodes_of = indices_by_label(node_volume, numbers.size)
     for j, v in enumerate(numbers.tolist()):
         names.append((3, tag, f"SOLID_{v + 1}"))
         volumes.append(_Entity(j + 1, _bbox(p[np.unique(h[hexes_of[j]])]), [VOLUME_TAG, tag], hexes_of[j], [],
