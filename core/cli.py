@@ -3,6 +3,11 @@
 Errors exit non-zero with one line on stderr, never a traceback (``--debug`` shows it).
 Exit codes: 0 success, 1 bad input or settings, 2 usage, 3 internal error, 130 interrupted.
 
+Ctrl-C (SIGINT) while the final stage optimises (its progress lines "optimise", "refine",
+"recut", "resume", "fit", "restart") means *finish now*: the run stops optimising, writes the
+best mesh so far and exits 0 (with a warning that names its quality); a second Ctrl-C, or one
+at any other time, interrupts (130, nothing written).
+
 The ``mesh`` options and the meshing/writing path are public so that the Blender command
 (``blender --command hexmesh``, :mod:`hexmesh_addon.cli_command`) shares them:
 :func:`add_mesh_arguments`, :func:`settings_from_args`, :func:`check_output`, :func:`write_hex`,
@@ -12,9 +17,12 @@ The ``mesh`` options and the meshing/writing path are public so that the Blender
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
+import signal
 import sys
+import threading
 import time
 
 from .errors import HexMeshError
@@ -162,14 +170,56 @@ def summary_line(report: dict, output: str) -> str:
     )
 
 
-def mesh_file(args, out=None, err=None) -> dict:
+class FinishOnInterrupt:
+    """Ctrl-C as "finish now" while the final stage optimises (see the module docstring).
+
+    ``stage(name)`` records the stage the progress callback last named; :meth:`requested` is
+    the ``finish`` callback of :func:`core.pipeline.generate`; :meth:`installed` puts the SIGINT
+    handler in place for a block (main thread only; elsewhere it does nothing).
+    """
+
+    def __init__(self, err):
+        from .pipeline import OPTIMISING_STAGES
+
+        self.err = err
+        self.stages = OPTIMISING_STAGES
+        self.current = None
+        self.flag = False
+
+    def stage(self, name):
+        self.current = name
+
+    def requested(self):
+        return self.flag
+
+    def _handler(self, signum, frame):
+        if self.flag or self.current not in self.stages:
+            raise KeyboardInterrupt
+        self.flag = True
+        print("finishing: keeping the best mesh so far (Ctrl-C again to interrupt)", file=self.err)
+
+    @contextlib.contextmanager
+    def installed(self):
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        previous = signal.signal(signal.SIGINT, self._handler)
+        try:
+            yield self
+        finally:
+            signal.signal(signal.SIGINT, previous)
+
+
+def mesh_file(args, out=None, err=None, finish_on_interrupt=False) -> dict:
     """Mesh ``args.input`` into ``args.output`` (options of :func:`add_mesh_arguments`).
 
     Settings and the output files are checked before the surface is read; progress lines (unless
     ``args.quiet``) and warnings go to ``err``, the summary line to ``out`` (default: the
     current ``sys.stderr`` / ``sys.stdout``). Returns the report (the core's report plus the
     absolute ``input`` and ``output`` paths), also written to ``args.report`` if given. Errors
-    propagate (HexMeshError or ValueError for bad input or settings).
+    propagate (HexMeshError or ValueError for bad input or settings). ``finish_on_interrupt``:
+    Ctrl-C while the final stage optimises finishes the run (:class:`FinishOnInterrupt`;
+    ``python -m core mesh``), otherwise it interrupts.
     """
     from .exchange import HEX_FORMATS, read_surface
     from .pipeline import generate
@@ -183,11 +233,15 @@ def mesh_file(args, out=None, err=None) -> dict:
     t0 = time.perf_counter()
     surface = read_surface(args.input)
 
+    finish = FinishOnInterrupt(err)
+
     def progress(stage, fraction, message):
+        finish.stage(stage)
         if not args.quiet and fraction == 0.0:
             print(f"[{time.perf_counter() - t0:7.2f}s] {message}", file=err)
 
-    result = generate(surface, settings, progress=progress)
+    with finish.installed() if finish_on_interrupt else contextlib.nullcontext():
+        result = generate(surface, settings, progress=progress, finish=finish.requested)
     write_hex(args.output, ext, result, args)
     report = dict(result.report, input=os.path.abspath(args.input), output=os.path.abspath(args.output))
     if args.report:
@@ -199,7 +253,7 @@ def mesh_file(args, out=None, err=None) -> dict:
 
 
 def _cmd_mesh(args) -> int:
-    mesh_file(args)
+    mesh_file(args, finish_on_interrupt=True)
     return 0
 
 

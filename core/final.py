@@ -63,6 +63,12 @@
    the authors' count 0.6186 -> 0.6252, pear there 0.6258 -> 0.6312; 20-26 s more each), the
    others are unchanged.
 
+**Finish now**: when the run's ``finish()`` turns true (:func:`.pipeline.generate`), the
+optimisation running stops as if its budget were spent (once its untangling is over), no
+further attempt or restart starts, and the best mesh so far is the result
+(``report["final"]["finished_early"]``); the attempts' progress messages name that mesh's
+min SJ ("best mesh so far").
+
 All coordinates are in input units. Hex kinds in ``cell_data["kind"]``: the dual kinds of
 :data:`.dual.KIND_NAMES` plus ``KIND_BUFFER`` for buffer hexes.
 """
@@ -147,6 +153,11 @@ class _OverCount(Exception):
         self.n_hexes = int(n_hexes)
 
 
+class _FinishedEarly(Exception):
+    """The run was asked to finish (``runner.finishing()``) while an attempt's mesh was being
+    rebuilt: the attempt is dropped unfinished and the best mesh so far stays."""
+
+
 def _compact(points, hexes):
     used = np.zeros(points.shape[0], dtype=bool)
     used[hexes.ravel()] = True
@@ -210,6 +221,8 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
         # the optimisers' work seconds in all (of settings.time_budget; a run ends at the
         # first check past it), the restart's included
         "work_seconds": round(spent + sum(a["work_seconds"] for a in attempts if a["kind"] == "restart"), 4),
+        # ``finish()`` ended the optimisation early (:func:`.pipeline.generate`)
+        "finished_early": bool(runner.finished_early),
     }
     if settings.max_deviation > 0:  # usually measured already by the fit rule
         runner.step("deviation", 0.0, "deviation...")
@@ -306,7 +319,7 @@ def _improve_from(best, spent, top_level):
         return _better(attempt, than, settings)
 
     tried_out = set()
-    while True:
+    while not runner.finishing():
         needs_quality = best.sj.min() < settings.quality_target
         needs_fit = (top_level and bound > 0 and "fit" not in tried_out and count("fit") < MAX_FIT_REFINEMENTS
                      and _deviation(best)[0] > bound)
@@ -357,6 +370,8 @@ def _improve_from(best, spent, top_level):
                              "optimiser_seconds": 0.0, "skipped": "more hexes than the target allows"})
             tried_out.add(name)
             continue
+        except _FinishedEarly:
+            break
         finally:
             runner.add_seconds(name, time.perf_counter() - t0)
         spent += attempt.optimisation["seconds"]
@@ -427,15 +442,18 @@ def _restarted(context, cleared, best, attempts, spent):
     ``"restart/<kind>"``); its wall seconds are the stage ``restart``."""
     settings, runner = context.settings, context.runner
     left = settings.time_budget - spent
-    if best.sj.min() >= settings.quality_target or left < RESTART_MIN_SHARE * settings.time_budget:
+    if (best.sj.min() >= settings.quality_target or left < RESTART_MIN_SHARE * settings.time_budget
+            or runner.finishing()):
         return best, attempts
     again = replace(settings, seed=settings.seed + 1, time_budget=left)
     seconds_before = dict(runner.seconds)
     t0 = time.perf_counter()
     try:
         first = _mesh_from_core(replace(context, settings=again), cleared, left, _untimed(runner, "restart"),
-                                "restart", hand_over=MAX_REFINEMENTS > 0)
+                                "restart", hand_over=MAX_REFINEMENTS > 0, best_sj=float(best.sj.min()))
         second, branch, used = _improve_from(first, first.optimisation["seconds"], top_level=True)
+    except _FinishedEarly:  # asked to finish while the restart's first mesh was being rebuilt
+        return best, attempts
     finally:  # the restart's attempts are timed with it
         runner.seconds.clear()
         runner.seconds.update(seconds_before)
@@ -544,10 +562,13 @@ def _node_grid(points_q, core_node_dual, partner):
 
 def _untimed(runner, name):
     """A ``timed`` that runs the step with progress and cancellation but keeps no seconds
-    (the attempts are timed together as the stage ``name``: ``recut`` or ``refine``)."""
+    (the attempts are timed together as the stage ``name``: ``recut`` or ``refine``); a step
+    asked to finish first raises :class:`_FinishedEarly`."""
 
     def timed(stage, fn, *args, **kwargs):
         runner.step(name, 0.0, f"{name}: {stage}...")
+        if runner.finishing():
+            raise _FinishedEarly(name)
         return fn(*args, **kwargs)
 
     return timed
@@ -670,7 +691,7 @@ def _core_with_layer(c: _Context, core_in, timed, warm=None) -> _Layered:
 
 
 def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=None, hand_over=False,
-                    max_hexes=None):
+                    max_hexes=None, best_sj=None):
     """Components, restriction, buffer layer (:func:`_core_with_layer`), relaxation,
     untangling and optimisation of the dual hexes ``core_in`` (N,) bool; the optimiser gets
     ``time_budget`` work seconds.
@@ -688,7 +709,12 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
 
     ``max_hexes``: raise :class:`_OverCount` instead of optimising when the mesh with its
     buffer layer has more hexes (the count is fixed once the layer is built).
+
+    ``best_sj``: the min SJ of the best mesh so far (an attempt's), named in the progress
+    messages; default: ``warm``'s.
     """
+    if best_sj is None and warm is not None:
+        best_sj = float(warm.sj.min())
     dist, runner = c.dist, c.runner
     layered = _core_with_layer(c, core_in, timed, warm)
     if max_hexes is not None and layered.layer.hexes.shape[0] > max_hexes:
@@ -743,12 +769,15 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
             layer.surface_nodes,
             project,
             options,
-            progress=lambda f, m: runner.step(opt_stage, f, m),
+            progress=lambda f, m: runner.step(opt_stage, f, m + best_note),
             cancel=runner.cancel,
             after_cycle=spots_across_levels if hand_over else None,
             sweep_nodes=sweep_nodes,
+            finish=runner.finishing if runner.finish is not None else None,
         )
 
+    # an attempt's progress names the best mesh it competes with (what "finish now" keeps)
+    best_note = "" if best_sj is None else f"; best mesh so far {best_sj:.4f}"
     new_points, opt_report = timed("optimise", run_opt)
     return _Attempt(
         points=new_points,

@@ -101,7 +101,9 @@ A *sweep* is one step of the driver; ``report["history"]`` holds the min SJ afte
    time budget (in work seconds of :mod:`core.workclock`, so a run ended by it is deterministic
    too; polled between L-BFGS trials, colour classes and LP iterations) -> ``"time budget"``;
    ``after_cycle`` returning true after a cycle that would be followed by another ->
-   ``"handed over"`` (the final stage's octree refinement at the low spots). The best state seen
+   ``"handed over"`` (the final stage's octree refinement at the low spots); ``finish()``
+   returning true once the untangling is over (polled where the budget is) -> ``"finished on
+   request"``. The best state seen
    (highest min SJ, then highest untangled min, then fewest hexes below target) is returned.
    ``cancel()`` is polled at the same points and raises :class:`~core.errors.CancelledError`.
    ``report["cycles"]`` lists per cycle its sweeps, the min SJ after them and after the
@@ -141,6 +143,7 @@ __all__ = [
     "STOP_NO_PROGRESS",
     "STOP_SWEEPS",
     "STOP_TIME",
+    "STOP_FINISHED",
     "STOP_CANCELLED",
 ]
 
@@ -148,6 +151,9 @@ STOP_TARGET = "target reached"
 STOP_NO_PROGRESS = "no progress"
 STOP_SWEEPS = "sweep limit"
 STOP_TIME = "time budget"
+#: ``finish()`` turned true (the user's "finish now"): the best state so far is returned. Not
+#: deterministic: the state depends on when it was asked for
+STOP_FINISHED = "finished on request"
 STOP_CANCELLED = "cancelled"  # never returned: cancellation raises CancelledError
 STOP_HANDED_OVER = "handed over"  # ``after_cycle`` asked to stop: the caller has a better use for the budget
 
@@ -333,7 +339,8 @@ class _Batch:
 # --------------------------------------------------------------------------------------------
 
 class _Optimizer:
-    def __init__(self, points, hexes, surface, project, fixed, options, cancel, clock, sweep_nodes=None):
+    def __init__(self, points, hexes, surface, project, fixed, options, cancel, clock, sweep_nodes=None,
+                 finish=None):
         self.o = options
         self.clock = clock
         self.wall_guard = False
@@ -342,6 +349,8 @@ class _Optimizer:
         self.surface = surface
         self.project = project
         self.cancel = cancel
+        self.finish = finish
+        self.finished = False  # finish() was true once the untangling was over
         self.topo = _Topology(hexes, len(points), surface)
         self.movable = self.topo.used & ~fixed
         # the nodes the quality sweeps move (the band and untangling sweeps and the polish move
@@ -380,11 +389,20 @@ class _Optimizer:
             self.wall_guard = True
         return self.wall_guard
 
+    def finish_requested(self):
+        """True (and remembered) once ``finish()`` is true outside the untangling phase: a run
+        asked to finish while hexes are still tangled untangles first (its best state would be
+        an inverted mesh)."""
+        if not self.finished and self.finish is not None and not self.untangling and self.finish():
+            self.finished = True
+        return self.finished
+
     def poll(self):
-        """Cancel check (raises) and time check (False once the budget is spent)."""
+        """Cancel check (raises) and time check (False once the budget is spent or a finish
+        was requested)."""
         if self.cancel is not None and self.cancel():
             raise CancelledError("mesh optimisation cancelled")
-        if self.elapsed() > self.budget or self.out_of_wall_time():
+        if self.elapsed() > self.budget or self.out_of_wall_time() or self.finish_requested():
             self.timed_out = True
         return not self.timed_out
 
@@ -784,7 +802,7 @@ def _as_mask(x, n, name):
 
 
 def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None, fixed=None,
-                  progress=None, cancel=None, clock=None, after_cycle=None, sweep_nodes=None):
+                  progress=None, cancel=None, clock=None, after_cycle=None, sweep_nodes=None, finish=None):
     """Raise the min scaled Jacobian of a hex mesh; returns ``(new_points, report)``.
 
     Parameters
@@ -812,13 +830,17 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
         sweeps move only these nodes (a warm start whose changes are local); the band vertex
         sweeps, the untangling sweeps and the polish still move every movable node.
         ``None``: all.
+    finish : optional ``callable() -> bool`` ("finish now"), polled where the time budget is
+        once the untangling phase is over; when true the run ends as if its budget were spent
+        and returns the best state so far with stop reason ``"finished on request"`` (then
+        ``finish`` may stay true: it is not called again).
 
     Returns
     -------
     new_points : (V, 3) float64, the best state seen (highest min SJ, then fewest hexes below
         ``target_sj``); unused and fixed nodes are unchanged.
     report : JSON-safe dict: ``stop_reason`` (``"target reached"``, ``"no progress"``,
-        ``"sweep limit"``, ``"time budget"`` or ``"handed over"``), ``sweeps``, ``global_sweeps``,
+        ``"sweep limit"``, ``"time budget"``, ``"handed over"`` or ``"finished on request"``), ``sweeps``, ``global_sweeps``,
         ``vertex_sweeps``, ``untangle_sweeps``, ``seconds`` (work seconds, :mod:`core.workclock`),
         ``wall_seconds``, ``wall_guard``, ``work_seconds_by_kind``, ``min_sj_before``/``after``,
         ``n_inverted_before``/``after`` (SJ <= 0), ``n_below_target_before``/``after``,
@@ -851,12 +873,13 @@ def optimize_mesh(points, hexes, surface_nodes=None, project=None, options=None,
 
     clock = clock if clock is not None else _wc.WorkClock()
     with _wc.running(clock):
-        return _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cycle, region)
+        return _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cycle, region, finish)
 
 
-def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cycle=None, sweep_nodes=None):
+def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cycle=None, sweep_nodes=None,
+              finish=None):
     """The driver of :func:`optimize_mesh` (inputs validated, ``clock`` active)."""
-    opt = _Optimizer(P, hx, surface, project, fix, o, cancel, clock, sweep_nodes)
+    opt = _Optimizer(P, hx, surface, project, fix, o, cancel, clock, sweep_nodes, finish)
     target = o.target_sj
     stop_at = target if o.stop_sj is None else float(o.stop_sj)
 
@@ -972,7 +995,7 @@ def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cy
         swept = best[0]
         if key(best) > key(state()):  # continue from the best state
             opt.set_points(best_P)
-        if not (o.polish and stop != STOP_TARGET and len(hx) and opt.sj.min() > o.untangle_sj):
+        if opt.finished or not (o.polish and stop != STOP_TARGET and len(hx) and opt.sj.min() > o.untangle_sj):
             break
         if progress is not None:
             progress(max(sweep_share, spent()), f"max-min polish from min SJ {float(opt.sj.min()):.4f}")
@@ -980,7 +1003,7 @@ def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cy
             opt.P, hx, opt.movable, surface, project,
             lambda pts, verts: opt.normals(verts, pts),
             edge_ratio_cap=o.polish_edge_ratio,
-            deadline=lambda: opt.elapsed() > o.time_budget or opt.out_of_wall_time(),
+            deadline=lambda: opt.elapsed() > o.time_budget or opt.out_of_wall_time() or opt.finish_requested(),
             cancel=cancel,
         )
         polish_reports.append(pr)
@@ -1004,6 +1027,8 @@ def _optimize(P, hx, surface, project, fix, o, progress, cancel, clock, after_cy
             opt.budget = opt.elapsed() + sweep_share * (o.time_budget - opt.elapsed())
             opt.timed_out = False
 
+    if opt.finished and stop != STOP_TARGET:
+        stop = STOP_FINISHED
     if key(best) > key(state()):
         opt.set_points(best_P)
     final_P, sj_final = opt.P, opt.sj

@@ -8,6 +8,15 @@ exists). Every result comes back in the input's units.
 ``progress(stage, fraction, message)`` is called at stage boundaries and inside long stages;
 ``cancel()`` is polled at the same points and, when it returns true, the run stops with
 :class:`~.errors.CancelledError` and returns nothing (no partial mesh).
+
+``finish()`` ("finish now") is polled by the final stage's optimisation (where its time budget
+is: between sweeps, L-BFGS trials, colour classes and polish LPs) and before each improvement
+attempt: once it returns true the run stops optimising and returns the best mesh so far,
+measured and reported as usual, with ``report["final"]["finished_early"]`` true and a warning
+when the quality target was not reached. A request made while the first mesh is still being
+built or untangled takes effect when its optimisation's quality phase starts (a run finished
+then would give an inverted mesh). Such a mesh depends on when ``finish`` turned true; a run
+left alone is deterministic.
 """
 
 from __future__ import annotations
@@ -26,6 +35,11 @@ from .resources import peak_rss_mb
 from .settings import Settings
 from .sizing import SurfaceSizeFields, surface_cell_size, triangle_target_sizes
 from .unique import unique
+
+
+#: the final stage's progress stages that optimise: where a ``finish`` request takes effect
+#: (the first optimisation, then the improvement attempts; see the module docstring)
+OPTIMISING_STAGES = frozenset({"optimise", "fit", "refine", "recut", "resume", "restart"})
 
 
 @dataclass
@@ -48,11 +62,21 @@ class HexMeshResult:
 
 
 class _Runner:
-    def __init__(self, progress, cancel):
+    def __init__(self, progress, cancel, finish=None):
         self.progress = progress
         self.cancel = cancel
+        self.finish = finish
+        #: ``finish()`` was true where it ends the optimisation (:meth:`finishing`)
+        self.finished_early = False
         self.seconds = {}
         self.extra = {}
+
+    def finishing(self):
+        """Whether the run was asked to finish now (``finish()`` true, remembered); the final
+        stage asks where it would start or continue an optimisation."""
+        if not self.finished_early and self.finish is not None and self.finish():
+            self.finished_early = True
+        return self.finished_early
 
     def step(self, stage, fraction, message=""):
         if self.cancel is not None and self.cancel():
@@ -159,6 +183,19 @@ def validity_warnings(summary: dict, settings: Settings) -> list:
     return out
 
 
+def finished_early_warnings(final_report: dict, summary: dict, settings: Settings) -> list:
+    """A warning when the run was finished on request (``finish``) below the quality target:
+    what it reached, after how much of the budget, and that such a mesh is not reproducible."""
+    if not final_report.get("finished_early") or summary.get("min_sj", 1.0) >= settings.quality_target:
+        return []
+    return [
+        f"finished on request at min scaled Jacobian {summary['min_sj']:.3f} after "
+        f"{final_report.get('work_seconds', 0.0):.1f} of {settings.time_budget:g} work seconds, below the "
+        f"quality target {settings.quality_target:g}: the best mesh so far; it depends on when the run was "
+        "finished (a run left alone gives the same mesh every time)"
+    ]
+
+
 def check_size(octree, settings: Settings, available=None):
     """Refuse, before the expensive stages, a mesh that exceeds ``settings.max_hexes`` or the
     free memory; the message says which setting to change."""
@@ -223,8 +260,9 @@ def _search_density(surface, settings: Settings, runner: _Runner):
     return best, settings
 
 
-def generate(surface, settings: Settings | None = None, progress=None, cancel=None) -> HexMeshResult:
-    """Mesh ``surface`` (a :class:`~.surface.Surface`) up to ``settings.stage``."""
+def generate(surface, settings: Settings | None = None, progress=None, cancel=None, finish=None) -> HexMeshResult:
+    """Mesh ``surface`` (a :class:`~.surface.Surface`) up to ``settings.stage``; ``progress``,
+    ``cancel`` and ``finish`` as in the module docstring."""
     settings = (settings or Settings()).validated()
     if settings.stage == "final":
         try:
@@ -234,7 +272,7 @@ def generate(surface, settings: Settings | None = None, progress=None, cancel=No
                 "the final stage (clearing, buffer layer, optimisation) is not implemented yet; "
                 "use stage 'dual' or 'octree'"
             ) from None
-    runner = _Runner(progress, cancel)
+    runner = _Runner(progress, cancel, finish)
     t_start = time.perf_counter()
     runner.step("check", 0.0, "checking and repairing the surface")
     surface, repair_report = _repaired(surface, settings)
@@ -284,6 +322,7 @@ def generate(surface, settings: Settings | None = None, progress=None, cancel=No
     if settings.stage == "final":
         runner.extra.setdefault("warnings", []).extend(validity_warnings(report, settings))
         runner.extra["warnings"].extend(deviation_warnings(runner.extra["final"], settings))
+        runner.extra["warnings"].extend(finished_early_warnings(runner.extra["final"], report, settings))
     report.update(runner.extra)
     if "kind" in cell_data:
         kinds, counts = unique(cell_data["kind"], return_counts=True)

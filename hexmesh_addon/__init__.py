@@ -3,7 +3,7 @@
 Modules, one job each:
 
 * :mod:`.properties` - scene settings, cage links (``object.hexmesh``), job state
-* :mod:`.operators` - ``hexmesh.generate`` (modal worker / synchronous), cancel, inspect, export
+* :mod:`.operators` - ``hexmesh.generate`` (modal worker / synchronous), cancel, finish now, inspect, export
 * :mod:`.io_operators` - File > Export (hex mesh, every core format) / Import (surface, hex mesh)
 * :mod:`.ui` - the View3D sidebar panel "Hex Mesh"
 * :mod:`.worker` - the meshing job (numpy only, runs in a thread)

@@ -179,14 +179,18 @@ def _remove_block(block):
             return
 
 
-def mesh_object(obj, *, depsgraph=None, name=None, replace=True, progress=None, cancel=None, **settings):
+def mesh_object(obj, *, depsgraph=None, name=None, replace=True, progress=None, cancel=None, finish=None,
+                **settings):
     """Mesh ``obj`` and return ``(cage_object, report)``; see the module docstring.
 
-    ``progress(stage, overall_fraction, message)`` and ``cancel() -> bool`` are optional.
+    ``progress(stage, overall_fraction, message)``, ``cancel() -> bool`` and ``finish() ->
+    bool`` are optional (``finish``: stop optimising and keep the best mesh so far, see
+    :func:`core.pipeline.generate`; e.g. a wall-clock limit of your own).
     """
     config = make_settings(**settings)
     vertices, triangles = surface_arrays(obj, depsgraph)
-    job = MeshingJob(vertices, triangles, config, name=obj.name, progress=progress, cancel=cancel).run()
+    job = MeshingJob(vertices, triangles, config, name=obj.name, progress=progress, cancel=cancel,
+                     finish=finish).run()
     cage = finish_job(obj, job, name=name, replace=replace)
     return cage, cage.hexmesh.report()
 

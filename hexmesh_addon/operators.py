@@ -151,7 +151,8 @@ class HEXMESH_OT_generate(bpy.types.Operator):
             return {"PASS_THROUGH"}
         stage, fraction, message = job.snapshot()
         if not job.done:
-            self._show(context, "cancelling" if job.cancel_requested else stage, fraction, message)
+            shown = "cancelling" if job.cancel_requested else "finishing" if job.finish_requested else stage
+            self._show(context, shown, fraction, message)
             return {"PASS_THROUGH"}
         self._cleanup(context)
         source = bpy.data.objects.get(self._source_name)
@@ -178,7 +179,9 @@ class HEXMESH_OT_generate(bpy.types.Operator):
         state = wm.hexmesh_job
         state.progress, state.stage, state.message = fraction, stage, message
         if context.workspace is not None:
-            context.workspace.status_text_set(f"HexMesh: {stage} {100 * fraction:.0f}%  {message}   (Esc to cancel)")
+            finish = "; Finish Now in the panel keeps the best mesh so far" if self._job.can_finish else ""
+            context.workspace.status_text_set(
+                f"HexMesh: {stage} {100 * fraction:.0f}%  {message}   (Esc to cancel{finish})")
         _redraw_views(context)
 
     def _cleanup(self, context):
@@ -207,6 +210,25 @@ class HEXMESH_OT_cancel(bpy.types.Operator):
 
     def execute(self, context):
         cancel_all()
+        return {"FINISHED"}
+
+
+class HEXMESH_OT_finish_now(bpy.types.Operator):
+    """Stop optimising and keep the best hex mesh so far (it becomes the cage as usual)"""
+
+    bl_idname = "hexmesh.finish_now"
+    bl_label = "Finish Now"
+
+    @classmethod
+    def poll(cls, context):
+        job = active_job()
+        if job is None or not job.can_finish:
+            cls.poll_message_set("Available while a hex meshing job optimises")
+            return False
+        return True
+
+    def execute(self, context):
+        active_job().finish()
         return {"FINISHED"}
 
 
@@ -346,6 +368,7 @@ def _reset_job_state(*_args):
 classes = (
     HEXMESH_OT_generate,
     HEXMESH_OT_cancel,
+    HEXMESH_OT_finish_now,
     HEXMESH_OT_add_inspector,
     HEXMESH_OT_add_cut_plane,
     HEXMESH_OT_select_hexes,

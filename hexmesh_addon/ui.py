@@ -43,6 +43,7 @@ class VIEW3D_PT_hexmesh(_HexMeshPanel, bpy.types.Panel):
         if active_job() is not None or job.running:
             row = layout.row(align=True)
             row.progress(factor=job.progress, text=f"{job.stage} {100 * job.progress:.0f}%")
+            row.operator("hexmesh.finish_now", text="", icon="CHECKMARK")
             row.operator("hexmesh.cancel", text="", icon="CANCEL")
             if job.message:
                 layout.label(text=job.message)
@@ -84,6 +85,8 @@ class VIEW3D_PT_hexmesh_result(_HexMeshPanel, bpy.types.Panel):
             col.label(text=f"Deviation from the surface: max {100 * float(deviation['max_rel']):.2f} % of the "
                            f"diagonal (bound {100 * float(deviation['bound_rel']):.2f} %)")
         col.label(text=f"Run time: {float(report.get('seconds_total') or 0.0):.1f} s   stage: {report.get('stage', '?')}")
+        if (report.get("final") or {}).get("finished_early"):
+            col.label(text="Finished early on request: the best mesh at that point", icon="INFO")
         counts = report.get("sj_histogram") or []
         if counts:
             header, body = layout.panel("hexmesh_histogram", default_closed=False)

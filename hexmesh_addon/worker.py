@@ -6,7 +6,9 @@ A :class:`MeshingJob` receives world-space triangles (float64 / int64 arrays) an
 :meth:`MeshingJob.start` in a thread while the UI stays responsive. The main thread polls
 :meth:`MeshingJob.snapshot` and, when :attr:`MeshingJob.done`, turns the result into a cage.
 :meth:`MeshingJob.cancel` sets a flag the core polls at its progress points; the run then ends
-with ``cancelled = True`` and no result.
+with ``cancelled = True`` and no result. :meth:`MeshingJob.finish` ("Finish Now") sets the
+core's ``finish`` flag instead: once the final stage optimises, the run stops optimising and
+the best mesh so far becomes the result (its report says ``final.finished_early``).
 """
 
 from __future__ import annotations
@@ -87,10 +89,11 @@ class MeshingJob:
     After :meth:`run` (or the thread of :meth:`start`) ends, exactly one of ``result`` (with
     ``arrays``), ``error`` (a one-line message) or ``cancelled`` is set. ``progress(stage,
     overall_fraction, message)`` and ``cancel() -> bool`` are optional extra callbacks, called in
-    the thread that runs the job (only useful for synchronous runs).
+    the thread that runs the job (only useful for synchronous runs); so is ``finish() -> bool``
+    (true: :meth:`finish`).
     """
 
-    def __init__(self, vertices, triangles, settings, name=None, progress=None, cancel=None):
+    def __init__(self, vertices, triangles, settings, name=None, progress=None, cancel=None, finish=None):
         self.vertices = vertices
         self.triangles = triangles
         self.settings = settings
@@ -102,6 +105,7 @@ class MeshingJob:
         self.cancelled = False
         self.seconds = None
         self._cancel = threading.Event()
+        self._finish = threading.Event()
         self._lock = threading.Lock()
         self._progress = _Progress()
         self._stage = "waiting"
@@ -110,6 +114,7 @@ class MeshingJob:
         self._finished = threading.Event()
         self._on_progress = progress
         self._extra_cancel = cancel
+        self._extra_finish = finish
 
     # -- called from any thread ---------------------------------------------------------------
     def cancel(self):
@@ -118,6 +123,24 @@ class MeshingJob:
     @property
     def cancel_requested(self):
         return self._cancel.is_set()
+
+    def finish(self):
+        """Stop optimising and keep the best mesh so far (see :func:`core.pipeline.generate`)."""
+        self._finish.set()
+
+    @property
+    def finish_requested(self):
+        return self._finish.is_set()
+
+    @property
+    def can_finish(self):
+        """Whether the job is in a stage that :meth:`finish` ends (the final stage's optimisation
+        or its improvement attempts) and not cancelled or finishing already."""
+        from ..core.pipeline import OPTIMISING_STAGES
+
+        with self._lock:
+            stage = self._stage
+        return stage in OPTIMISING_STAGES and not (self.done or self.cancel_requested or self.finish_requested)
 
     @property
     def done(self):
@@ -140,6 +163,11 @@ class MeshingJob:
         if self._on_progress is not None:
             self._on_progress(stage, overall, message)
 
+    def _check_finish(self):
+        if self._extra_finish is not None and self._extra_finish():
+            self._finish.set()
+        return self._finish.is_set()
+
     def _check_cancel(self):
         if self._extra_cancel is not None and self._extra_cancel():
             self._cancel.set()
@@ -154,7 +182,8 @@ class MeshingJob:
         t0 = time.perf_counter()
         try:
             surface = Surface.from_arrays(self.vertices, self.triangles, name=self.name)
-            result = generate(surface, self.settings, progress=self._report, cancel=self._check_cancel)
+            result = generate(surface, self.settings, progress=self._report, cancel=self._check_cancel,
+                              finish=self._check_finish)
             self._report("cage", 0.0, "preparing the cage")
             if self._check_cancel():
                 raise CancelledError("cancelled while preparing the cage")

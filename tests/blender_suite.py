@@ -462,6 +462,59 @@ def cancellation_and_worker():
 
 
 @check
+def finish_now_keeps_the_best_mesh():
+    """Finish Now on a running job: the operator is offered only while the job optimises; the
+    job then ends with the best mesh so far, which becomes a cage like any other."""
+    reset()
+    worker = mod("hexmesh_addon.worker")
+    operators = mod("hexmesh_addon.operators")
+    api = mod("hexmesh_addon.api")
+    Settings = mod("core.settings").Settings
+    v, t = mod("core.samples").blob()
+    mesh = bpy.data.meshes.new("blob")
+    mesh.from_pydata(v.tolist(), [], t.tolist())
+    src = bpy.data.objects.new("blob", mesh)
+    bpy.context.collection.objects.link(src)
+    expect(not bpy.ops.hexmesh.finish_now.poll(), "Finish Now offered without a job")
+    job = worker.MeshingJob(v, t, Settings(resolution=20, quality_target=0.99), name="blob").start()
+    operators._active["job"] = job
+    try:
+        stages = []
+        deadline = time.time() + 120
+        while not job.can_finish and not job.done and time.time() < deadline:
+            stages.append(job.snapshot()[0])
+            if stages[-1] in ("check", "sizing", "octree", "dual"):
+                expect(not bpy.ops.hexmesh.finish_now.poll(), f"Finish Now offered during {stages[-1]}")
+            time.sleep(0.05)
+        expect(job.can_finish, f"the job never reached its optimisation: {job.error} {stages[-5:]}")
+        expect(bpy.ops.hexmesh.finish_now.poll(), "Finish Now not offered while optimising")
+        expect_equal(bpy.ops.hexmesh.finish_now(), {"FINISHED"}, "finish_now")
+        expect(job.finish_requested and not job.can_finish, "finish not requested")
+        expect(job.wait(120), "the finished job did not end")
+    finally:
+        operators._active["job"] = None
+        job.cancel()
+    expect(job.result is not None and not job.cancelled, f"finish gave no result: {job.error}")
+    report = job.result.report
+    expect(report["final"]["finished_early"] is True, "report does not say finished early")
+    expect(report["min_sj"] > 0 and report["final"]["work_seconds"] < 120, f"min SJ {report['min_sj']}")
+    cage = api.finish_job(src, job)
+    expect(cage.hexmesh.report()["final"]["finished_early"] is True, "cage report lost finished_early")
+    expect(len(cage.data.polygons) > 0, "finished cage is empty")
+    bpy.context.view_layer.objects.active = cage
+    log = []
+    holder = type("PanelSelf", (), {})()
+    holder.layout = RecordingLayout(log)
+    bpy.types.VIEW3D_PT_hexmesh_result.draw(holder, bpy.context)
+    labels = [c[2].get("text", "") for c in log if c[0] == "label"]
+    expect(any(t.startswith("Finished early on request") for t in labels), f"no finished-early line: {labels}")
+    cage, report = api.mesh_object(src, resolution=20, quality_target=0.99, finish=lambda: True)
+    expect(report["final"]["finished_early"] and report["final"]["optimisation"]["stop_reason"] == "finished on request",
+           f"api.mesh_object ignored finish: {report['final']['optimisation']['stop_reason']}")
+    expect(report["min_sj"] > 0, f"finished at once, yet inverted: {report['min_sj']}")
+
+
+@check
 def settings_presets_and_replace():
     reset()
     bpy.ops.mesh.primitive_uv_sphere_add()
@@ -914,6 +967,8 @@ def panel_draw_headless():
     bpy.types.VIEW3D_PT_hexmesh.draw(holder, bpy.context)
     bpy.context.window_manager.hexmesh_job.running = False
     expect(any(c[0] == "progress" for c in log), "no inline progress bar while running")
+    for op in ("hexmesh.finish_now", "hexmesh.cancel"):
+        expect(any(c[0] == "operator" and c[1][0] == op for c in log), f"no {op} button while running")
 
 
 @check

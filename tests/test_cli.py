@@ -4,8 +4,10 @@ import argparse
 import importlib
 import importlib.util
 import json
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -291,3 +293,76 @@ def test_summary_line_names_the_solids_when_there_are_several():
     assert core_cli.summary_line(report, "x.inp").startswith("30 hexes, 64 vertices")
     report["final"] = {"hexes_per_solid": [12, 18]}
     assert core_cli.summary_line(report, "x.inp").startswith("30 hexes in 2 solids (12 + 18), 64 vertices, ")
+
+
+def _start_blob_mesh(tmp_path):
+    """``python -m core mesh`` of the blob sample that would optimise for long (quality target
+    0.99): ``(process, output, report)`` with stderr piped line by line."""
+    from core.samples import blob
+
+    v, t = blob()
+    surface = tmp_path / "blob.stl"
+    write_surface(surface, v, t)
+    out, report = tmp_path / "blob.vtu", tmp_path / "blob.json"
+    proc = subprocess.Popen([sys.executable, "-m", "core", "mesh", str(surface), "-o", str(out), "--report", str(report),
+                             "--resolution", "24", "--quality-target", "0.99"],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return proc, out, report
+
+
+def _read_until(proc, text, seen):
+    for line in proc.stderr:
+        seen.append(line)
+        if text in line:
+            return
+    raise AssertionError(f"no line with {text!r}: {''.join(seen)}")
+
+
+def _finish_process(proc, seen, timeout=300):
+    rest_err = proc.stderr.read()
+    out = proc.stdout.read()
+    proc.wait(timeout=timeout)
+    return out, "".join(seen) + rest_err
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="SIGINT to a child process")
+def test_ctrl_c_while_optimising_finishes_with_the_best_mesh(tmp_path):
+    proc, out_path, report_path = _start_blob_mesh(tmp_path)
+    seen = []
+    try:
+        _read_until(proc, "] optimise...", seen)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        out, err = _finish_process(proc, seen)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "finishing: keeping the best mesh so far" in err
+    assert "warning: finished on request at min scaled Jacobian" in err
+    report = json.loads(report_path.read_text())
+    assert report["final"]["finished_early"] is True
+    assert report["final"]["optimisation"]["stop_reason"] == "finished on request"
+    assert report["min_sj"] > 0 and report["final"]["work_seconds"] < 120
+    points, hexes, _ = read_hex_mesh(out_path)
+    assert len(hexes) == report["n_hexes"] and f"-> {out_path}" in out
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="SIGINT to a child process")
+@pytest.mark.parametrize("when", ["before the optimisation", "twice"])
+def test_ctrl_c_otherwise_interrupts_and_writes_nothing(tmp_path, when):
+    proc, out_path, report_path = _start_blob_mesh(tmp_path)
+    seen = []
+    try:
+        if when == "twice":
+            _read_until(proc, "] optimise...", seen)
+            proc.send_signal(signal.SIGINT)
+            _read_until(proc, "finishing:", seen)
+        else:
+            _read_until(proc, "checking and repairing", seen)
+        proc.send_signal(signal.SIGINT)
+        _, err = _finish_process(proc, seen)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "error: interrupted" in err and "Traceback" not in err
+    assert not out_path.exists() and not report_path.exists()

@@ -196,3 +196,40 @@ def test_cancel_during_final_stage_returns_nothing():
         generate(surface, Settings(resolution=12), progress=progress, cancel=cancel)
     # stopped at the first poll after the buffer layer started, within one stage step
     assert stages[-1] == "buffer_layer"
+
+
+def test_finish_keeps_the_best_mesh_so_far():
+    """``finish()`` ends the final stage with the best mesh so far: asked while the first
+    refinement is being built, the refinement is dropped and the first optimised mesh is the
+    result (valid, reported as finished early, with a warning); asked during the first
+    optimisation, that optimisation stops "finished on request". A ``finish`` that stays false
+    changes nothing."""
+    v, t = icosphere(1.0, 4)
+    surface = Surface.from_arrays(v, t)
+    settings = Settings(resolution=18)
+    alone = generate(surface, settings)
+    attempts = alone.report["final"]["attempts"]
+    assert attempts and attempts[0]["kind"] == "refine", "the default run must refine for this test"
+    assert alone.report["final"]["finished_early"] is False
+    untouched = generate(surface, settings, finish=lambda: False)
+    assert np.array_equal(untouched.points, alone.points) and np.array_equal(untouched.hexes, alone.hexes)
+    assert untouched.report["final"]["finished_early"] is False
+
+    stages = []
+    early = generate(surface, settings, progress=lambda st, f, m: stages.append(st),
+                     finish=lambda: "refine" in stages)
+    final = early.report["final"]
+    assert final["finished_early"] is True and final["attempts"] == []
+    assert final["optimisation"]["stop_reason"] == "handed over"  # the first mesh, as optimised
+    assert "refine" in stages and "restart" not in stages
+    sj = assert_valid_final(early, surface, 0.3)
+    assert sj.min() == final["optimisation"]["min_sj_after"] < alone.report["min_sj"]
+    assert [w for w in early.report["warnings"] if w.startswith("finished on request at min scaled Jacobian")]
+
+    sweeps = []
+    first = generate(surface, settings, progress=lambda st, f, m: sweeps.append(m) if "sweep" in m else None,
+                     finish=lambda: len(sweeps) >= 1)
+    opt = first.report["final"]["optimisation"]
+    assert opt["stop_reason"] == "finished on request" and opt["sweeps"] <= 2
+    assert first.report["final"]["finished_early"] is True and first.report["final"]["attempts"] == []
+    assert first.cell_data["scaled_jacobian"].min() > 0

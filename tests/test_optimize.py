@@ -20,6 +20,7 @@ from core.errors import CancelledError
 from core.frame import OctreeFrame
 from core.octree import build_octree_from_seeds
 from core.optimize import (
+    STOP_FINISHED,
     STOP_HANDED_OVER,
     STOP_NO_PROGRESS,
     STOP_SWEEPS,
@@ -32,7 +33,7 @@ from core.quality import edge_ratio, scaled_jacobian
 from core.samples import icosphere
 from core.topology import boundary_quads, conformity
 
-STOP_REASONS = {STOP_TARGET, STOP_NO_PROGRESS, STOP_SWEEPS, STOP_TIME, STOP_HANDED_OVER}
+STOP_REASONS = {STOP_FINISHED, STOP_TARGET, STOP_NO_PROGRESS, STOP_SWEEPS, STOP_TIME, STOP_HANDED_OVER}
 
 
 # --------------------------------------------------------------------------------------------
@@ -454,6 +455,37 @@ def test_cancel_raises_and_returns_nothing():
     with pytest.raises(CancelledError):
         optimize_mesh(pts, hexes, None, None, OptimizeOptions(), fixed=boundary, cancel=cancel)
     assert len(calls) >= 2
+
+
+def test_finish_ends_the_run_with_the_best_state_so_far():
+    """``finish()`` true after the second quality sweep: the run stops at the next poll with
+    "finished on request", returning the best state of the sweeps it made (the same sweeps as
+    the run left alone, so far)."""
+    points, hexes, surface, _ = pillowed_sphere(10)
+    opts = OptimizeOptions(target_sj=0.9, max_sweeps=8, patience=50, seed=2)
+    full, full_rep = optimize_mesh(points, hexes, surface, sphere_project(1.0), opts)
+    sweeps = []
+    new, rep = optimize_mesh(points, hexes, surface, sphere_project(1.0), opts,
+                             progress=lambda f, m: sweeps.append(m) if m.startswith("sweep") else None,
+                             finish=lambda: len(sweeps) >= 2)
+    assert full_rep["stop_reason"] != STOP_FINISHED and full_rep["sweeps"] > 2
+    assert rep["stop_reason"] == STOP_FINISHED
+    assert 2 <= rep["sweeps"] <= 3 and not rep["cycles"]  # no polish started
+    assert rep["history"] == full_rep["history"][:rep["sweeps"]]
+    assert rep["min_sj_after"] == max(rep["history"]) >= rep["min_sj_before"]
+    assert_report_consistent(rep, new, hexes, opts.target_sj)
+
+
+def test_finish_waits_for_the_untangling():
+    """Asked to finish from the start, a tangled mesh is still untangled first (its best state
+    would be inverted), then the run stops."""
+    pts, hexes, boundary = perturbed_grid()
+    assert scaled_jacobian(pts, hexes).min() <= 0
+    new, rep = optimize_mesh(pts, hexes, None, None, OptimizeOptions(target_sj=0.95, max_sweeps=100),
+                             fixed=boundary, finish=lambda: True)
+    assert rep["stop_reason"] == STOP_FINISHED
+    assert rep["n_inverted_after"] == 0 and scaled_jacobian(new, hexes).min() > 0
+    assert all(phase.startswith("untangle") for phase in rep["history_phase"][:-1])
 
 
 def test_progress_is_reported_in_unit_interval():
