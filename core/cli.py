@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import signal
 import sys
@@ -69,6 +70,9 @@ def add_mesh_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
     m.add_argument("--max-deviation", type=float,
                    help="largest distance of the mesh boundary from the surface, as a share of the bounding-box "
                    "diagonal: the octree is refined where the mesh deviates more (default 0.005; 0: off)")
+    m.add_argument("--finish-after", type=float, metavar="SECONDS",
+                   help="wall seconds from the start after which the final stage stops optimising and keeps "
+                   "the best mesh so far (a deadline: the mesh then depends on the machine's speed; default: none)")
     m.add_argument("--seed", type=int, help="random seed (default 0)")
     m.add_argument("--binary", action="store_true", help="binary output (VTK legacy, Gmsh 4.1)")
     m.add_argument("--force", action="store_true", help="overwrite an existing output file")
@@ -170,27 +174,32 @@ def summary_line(report: dict, output: str) -> str:
     )
 
 
-class FinishOnInterrupt:
-    """Ctrl-C as "finish now" while the final stage optimises (see the module docstring).
+class FinishRequest:
+    """The ``finish`` callback of :func:`core.pipeline.generate` for the command line: true after
+    Ctrl-C while the final stage optimises (see the module docstring) or once ``after`` wall
+    seconds have passed since it was made (``--finish-after``; None: no deadline).
 
     ``stage(name)`` records the stage the progress callback last named; :meth:`requested` is
-    the ``finish`` callback of :func:`core.pipeline.generate`; :meth:`installed` puts the SIGINT
-    handler in place for a block (main thread only; elsewhere it does nothing).
+    the callback; :meth:`installed` puts the SIGINT handler in place for a block (main thread
+    only; elsewhere it does nothing).
     """
 
-    def __init__(self, err):
+    def __init__(self, err, after=None):
         from .pipeline import OPTIMISING_STAGES
 
+        if after is not None and not (math.isfinite(after) and after > 0):
+            raise ValueError(f"--finish-after must be a positive number of seconds, not {after}")
         self.err = err
         self.stages = OPTIMISING_STAGES
         self.current = None
         self.flag = False
+        self.deadline = None if after is None else time.perf_counter() + float(after)
 
     def stage(self, name):
         self.current = name
 
     def requested(self):
-        return self.flag
+        return self.flag or (self.deadline is not None and time.perf_counter() > self.deadline)
 
     def _handler(self, signum, frame):
         if self.flag or self.current not in self.stages:
@@ -218,8 +227,9 @@ def mesh_file(args, out=None, err=None, finish_on_interrupt=False) -> dict:
     current ``sys.stderr`` / ``sys.stdout``). Returns the report (the core's report plus the
     absolute ``input`` and ``output`` paths), also written to ``args.report`` if given. Errors
     propagate (HexMeshError or ValueError for bad input or settings). ``finish_on_interrupt``:
-    Ctrl-C while the final stage optimises finishes the run (:class:`FinishOnInterrupt`;
-    ``python -m core mesh``), otherwise it interrupts.
+    Ctrl-C while the final stage optimises finishes the run (:class:`FinishRequest`;
+    ``python -m core mesh``), otherwise it interrupts. ``args.finish_after`` (wall seconds, from
+    the start of this call) finishes it at that deadline.
     """
     from .exchange import HEX_FORMATS, read_surface
     from .pipeline import generate
@@ -227,13 +237,12 @@ def mesh_file(args, out=None, err=None, finish_on_interrupt=False) -> dict:
     out = out if out is not None else sys.stdout
     err = err if err is not None else sys.stderr
     settings = settings_from_args(args)
+    finish = FinishRequest(err, getattr(args, "finish_after", None))  # its deadline counts from here
     ext = check_output(args.output, args.force, HEX_FORMATS)
     if args.report and os.path.exists(args.report) and not args.force:
         raise HexMeshError(f"report {args.report} exists; pass --force to overwrite it")
     t0 = time.perf_counter()
     surface = read_surface(args.input)
-
-    finish = FinishOnInterrupt(err)
 
     def progress(stage, fraction, message):
         finish.stage(stage)

@@ -176,11 +176,12 @@ def _addon_cli_command():
 def test_shared_builder_gives_the_same_options():
     core_parser = _core_mesh_parser()
     options, groups = _option_signature(core_parser)
-    # the options `python -m core mesh` always had, plus --quality-target
+    # the options `python -m core mesh` always had, plus --quality-target and --finish-after
     assert set(options) == {
         "input", ("-o", "--output"), ("--element-type",), ("--msh-version",), ("--stage",), ("--report",),
         ("--resolution",), ("--cell-size",), ("--target-hexes",), ("--max-refinement",), ("--quality-target",),
-        ("--time-budget",), ("--max-deviation",), ("--seed",), ("--binary",), ("--force",), ("-q", "--quiet"),
+        ("--time-budget",), ("--max-deviation",), ("--finish-after",), ("--seed",), ("--binary",), ("--force",),
+        ("-q", "--quiet"),
     }
     assert groups == [["cell_size", "resolution", "target_hexes"]]
     assert options[("-o", "--output")][4] is True
@@ -366,3 +367,22 @@ def test_ctrl_c_otherwise_interrupts_and_writes_nothing(tmp_path, when):
     assert proc.returncode == 130, err
     assert "error: interrupted" in err and "Traceback" not in err
     assert not out_path.exists() and not report_path.exists()
+
+
+def test_finish_after_keeps_the_best_mesh_at_the_deadline(tmp_path):
+    from core.samples import blob
+
+    v, t = blob()
+    surface = tmp_path / "blob.stl"
+    write_surface(surface, v, t)
+    out, report_path = tmp_path / "blob.vtu", tmp_path / "blob.json"
+    res = run_cli("mesh", surface, "-o", out, "--report", report_path, "--resolution", "24",
+                  "--quality-target", "0.99", "--finish-after", "3")
+    assert res.returncode == 0, res.stderr
+    report = json.loads(report_path.read_text())
+    assert report["final"]["finished_early"] is True and report["min_sj"] > 0
+    assert report["final"]["work_seconds"] < 120  # the budget was not spent
+    assert "warning: finished on request" in res.stderr and out.exists()
+    bad = run_cli("mesh", surface, "-o", tmp_path / "x.vtu", "--finish-after", "0")
+    assert bad.returncode == 1 and "--finish-after must be a positive number of seconds" in bad.stderr
+    assert not (tmp_path / "x.vtu").exists()
