@@ -669,9 +669,12 @@ def _core_with_layer(c: _Context, core_in, timed, warm=None) -> _Layered:
     keep, restrict_report = timed("restriction", restriction)
     keep, solids = components(keep)
     if keep.sum() == 0:
+        frame, st = c.octree.frame, c.settings
+        finest = float(frame.unit * frame.cell_size(frame.max_level))
         raise SurfaceError(
-            "no core mesh is left inside the surface: the model is too thin for this density; "
-            "increase the resolution (or lower cell_size)"
+            "no core mesh is left inside the surface: the model is too thin for this density (its finest "
+            f"cells are {finest:.4g} input units; a wall needs a few across it); raise max_refinement (now "
+            f"{st.max_refinement}) or the density (resolution, or a smaller cell_size or larger target_hexes)"
         )
     core_points, core_hexes, used = _compact(points, hexes[keep])
     core_node_dual = np.flatnonzero(used)

@@ -233,3 +233,15 @@ def test_finish_keeps_the_best_mesh_so_far():
     assert opt["stop_reason"] == "finished on request" and opt["sweeps"] <= 2
     assert first.report["final"]["finished_early"] is True and first.report["final"]["attempts"] == []
     assert first.cell_data["scaled_jacobian"].min() > 0
+
+
+def test_a_wall_too_thin_for_every_cell_is_refused_with_the_settings_to_change():
+    """A plate 1% of its width thick at resolution 8: even the finest cells (3 levels below the
+    surface cells) are too coarse for a core inside it; the error names them and the settings."""
+    from core.errors import SurfaceError
+    from core.samples import box
+
+    v, t = box()
+    v = v * np.array([1.0, 1.0, 0.01]) / np.ptp(v, axis=0)
+    with pytest.raises(SurfaceError, match=r"finest cells are 0\.0156 input units.*raise max_refinement \(now 3\)"):
+        generate(Surface.from_arrays(v, t), Settings(resolution=8, time_budget=5.0))
