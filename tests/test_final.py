@@ -243,5 +243,5 @@ def test_a_wall_too_thin_for_every_cell_is_refused_with_the_settings_to_change()
 
     v, t = box()
     v = v * np.array([1.0, 1.0, 0.01]) / np.ptp(v, axis=0)
-    with pytest.raises(SurfaceError, match=r"finest cells are 0\.0156 input units.*raise max_refinement \(now 3\)"):
+    with pytest.raises(SurfaceError, match=r"finest cells are 0\.0156\d* input units.*raise max_refinement \(now 3\)"):
         generate(Surface.from_arrays(v, t), Settings(resolution=8, time_budget=5.0))
