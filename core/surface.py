@@ -34,6 +34,13 @@ __all__ = [
 ]
 
 
+#: the bounding-box diagonals (input units) the mesher computes with: its quality measures take
+#: products of three squared edge lengths (the sixth power of a length), which overflow or
+#: underflow far outside this range (wrong scaled Jacobians from about 1e50 and 1e-50 on)
+MIN_DIAGONAL = 1e-30
+MAX_DIAGONAL = 1e30
+
+
 def _fmt_point(p):
     return "(" + ", ".join(f"{float(c):.6g}" for c in p) + ")"
 
@@ -370,8 +377,9 @@ class Surface:
         """All problems found, most important first, as one-line strings (empty list = valid).
 
         Index-level problems (empty, too few triangles, non-finite coordinates, bad indices,
-        repeated indices) stop the analysis, because connectivity cannot be trusted. The volume
-        sign is only judged on a closed, edge-manifold, consistently oriented surface.
+        repeated indices) stop the analysis, because connectivity cannot be trusted. The size
+        (bounding-box diagonal within ``MIN_DIAGONAL`` .. ``MAX_DIAGONAL``) and the volume sign are
+        only judged on a closed, edge-manifold, consistently oriented surface.
         """
         pre = self._prefix(self.name)
         v, t = self.vertices, self.triangles
@@ -419,6 +427,13 @@ class Surface:
             )
         if out:
             return out
+        diagonal = self.diagonal
+        if not MIN_DIAGONAL <= diagonal <= MAX_DIAGONAL:
+            return [
+                f"{pre}model size out of range: bounding-box diagonal {diagonal:.3g} input units, outside "
+                f"{MIN_DIAGONAL:.0e} to {MAX_DIAGONAL:.0e} (lengths to the sixth power in the quality measures "
+                "would overflow or underflow); rescale the model, e.g. to millimetres or metres"
+            ]
         vol = self.volume
         scale = max(self.diagonal, np.finfo(float).tiny) ** 3
         if abs(vol) <= 1e-12 * scale:

@@ -148,6 +148,29 @@ def test_extreme_scales_and_offsets_give_the_same_mesh():
         np.testing.assert_allclose((r.points - shift) / scale, base.points, atol=1e-6)
 
 
+def test_final_meshes_at_the_ends_of_the_size_range_are_the_unit_ones():
+    """Within MIN_DIAGONAL .. MAX_DIAGONAL the final stage's quality measures neither overflow
+    nor underflow: a sphere scaled by 1e29 or 1e-29 (powers of ten: not exact) gives the unit
+    sphere's mesh, scaled."""
+    v, t = icosphere(1.0, 3)
+    settings = Settings(resolution=8, time_budget=2.0)
+    base = generate(Surface.from_arrays(v, t), settings)
+    for scale in (1e29, 1e-29):
+        r = generate(Surface.from_arrays(v * scale, t), settings)
+        assert r.hexes.shape == base.hexes.shape and r.report["n_sj_below_0"] == 0
+        assert abs(r.report["min_sj"] - base.report["min_sj"]) < 1e-4
+        np.testing.assert_allclose(r.points / scale, base.points, atol=1e-4)  # the roundings differ
+
+
+@pytest.mark.parametrize("exponent", [-140, -80, -31, 31, 55, 103])
+def test_models_too_small_or_too_large_are_refused_with_the_range(exponent):
+    """Beyond the size range the scaled Jacobians would be wrong (sixth powers overflow or
+    underflow) or the run would fail somewhere inside: the surface check refuses it first."""
+    v, t = icosphere(1.0, 2)
+    with pytest.raises(SurfaceError, match=r"model size out of range: bounding-box diagonal .*1e-30 to 1e\+30.*rescale"):
+        generate(Surface.from_arrays(v * 10.0 ** exponent, t), Settings(resolution=8))
+
+
 def test_thin_walls_are_reported(tmp_path):
     from core.samples import box
 
