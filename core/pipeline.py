@@ -147,18 +147,36 @@ def thin_feature_warnings(surface, octree, max_regions=5) -> list:
 
 def deviation_warnings(final_report: dict, settings: Settings) -> list:
     """A warning when the final mesh stays farther from the surface than
-    ``settings.max_deviation`` (the fit refinement had no budget left, or splitting did not
-    bring it within): ``final_report`` is ``report["final"]``; the deviation is two-sided, as
-    a share of the surface's bounding-box diagonal."""
+    ``settings.max_deviation``: ``final_report`` is ``report["final"]``; the deviation is
+    two-sided, as a share of the surface's bounding-box diagonal. The advice follows what the
+    fit refinement did (its attempts in ``final_report["attempts"]``): none ran, or fewer than
+    allowed were kept, so a larger time budget lets it run (or the resolution); it ran as often
+    as allowed, or was tried and not kept (it cost more quality than allowed), so only the
+    resolution helps: sharp edges and corners are rounded off at the scale of the cells."""
+    from .final import MAX_FIT_REFINEMENTS
+
     dev = final_report.get("deviation")
     if not dev or dev["max_rel"] <= dev["bound_rel"]:
         return []
-    return [
-        f"the mesh boundary is up to {100 * dev['max_rel']:.2f}% of the bounding-box diagonal "
-        f"({dev['max']:.4g} input units) from the surface, more than max_deviation "
-        f"({100 * dev['bound_rel']:.2f}%): raise the time budget (now {settings.time_budget:g} work "
-        f"seconds) so the fit refinement can run, or the resolution"
-    ]
+    head = (f"the mesh boundary is up to {100 * dev['max_rel']:.2f}% of the bounding-box diagonal "
+            f"({dev['max']:.4g} input units) from the surface, more than max_deviation "
+            f"({100 * dev['bound_rel']:.2f}%)")
+    fits = [a for a in final_report.get("attempts", []) if a.get("kind") == "fit" and "branch" not in a
+            and a.get("min_sj") is not None]
+    kept = sum(bool(a.get("kept")) for a in fits)
+    rejected = [a for a in fits if not a.get("kept")]
+    rounded = "sharp edges and corners are rounded off at the scale of the surface cells"
+    if rejected and dev["max"] > 0:  # more budget gives the same refinement, not kept again
+        fit = min(rejected, key=lambda a: a.get("deviation", np.inf))
+        diagonal = dev["max"] / dev["max_rel"]
+        reached = (f" to {100 * fit['deviation'] / diagonal:.2f}% (min scaled Jacobian {fit['min_sj']:.3f})"
+                   if "deviation" in fit else "")
+        return [f"{head}: a fit refinement{reached} was not kept, it cost more quality than it gained; raise "
+                f"the resolution ({rounded})"]
+    if kept >= MAX_FIT_REFINEMENTS:
+        return [f"{head} after {kept} fit refinements (the most a run makes); raise the resolution ({rounded})"]
+    return [f"{head}: raise the time budget (now {settings.time_budget:g} work seconds) so the fit refinement "
+            f"can run{' again' if kept else ''}, or the resolution"]
 
 
 def validity_warnings(summary: dict, settings: Settings) -> list:

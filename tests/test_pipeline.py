@@ -202,3 +202,43 @@ def test_an_invalid_final_mesh_is_reported_with_what_to_change():
     # a valid mesh gets no warning
     good, good_hexes, _ = perturbed_grid(n=4, amplitude=0.05, seed=0)
     assert validity_warnings(quality_summary(good, good_hexes), Settings()) == []
+
+
+def _final_report(attempts, max_rel=0.02):
+    return {"deviation": {"max": 2.0 * max_rel, "max_rel": max_rel, "mean_rel": 0.001, "bound_rel": 0.005},
+            "attempts": attempts}
+
+
+def test_deviation_warning_advice_follows_what_the_fit_refinement_did():
+    from core.final import MAX_FIT_REFINEMENTS
+    from core.pipeline import deviation_warnings
+
+    settings = Settings(time_budget=30.0)
+    fit = {"kind": "fit", "min_sj": 0.55, "n_hexes": 100, "kept": True, "deviation": 0.03}
+    assert deviation_warnings(_final_report([], max_rel=0.004), settings) == []  # within the bound
+    (none,) = deviation_warnings(_final_report([{"kind": "recut", "min_sj": 0.6, "kept": True}]), settings)
+    assert none.startswith("the mesh boundary is up to 2.00% of the bounding-box diagonal (0.04 input units)")
+    assert "raise the time budget (now 30 work seconds) so the fit refinement can run, or the resolution" in none
+    (again,) = deviation_warnings(_final_report([fit]), settings)
+    assert "so the fit refinement can run again" in again
+    (most,) = deviation_warnings(_final_report([fit] * MAX_FIT_REFINEMENTS), settings)
+    assert f"after {MAX_FIT_REFINEMENTS} fit refinements" in most and "time budget" not in most
+    rejected = dict(fit, kept=False, deviation=0.05)  # diagonal 2: 2.50%
+    branch = dict(fit, kept=False, deviation=0.01, branch="restart")  # not the run's own fit
+    (lost,) = deviation_warnings(_final_report([rejected, branch]), settings)
+    assert "a fit refinement to 2.50% (min scaled Jacobian 0.550) was not kept" in lost
+    assert "raise the resolution (sharp edges and corners" in lost and "time budget" not in lost
+
+
+def test_a_rotated_cube_says_the_fit_refinement_was_not_kept():
+    """The corners of a cube at resolution 10: the fit refinement halves the deviation but costs
+    more min SJ than allowed, so the warning asks for resolution, not budget."""
+    from core.samples import box
+
+    v, t = box()
+    c, s = np.cos(0.5), np.sin(0.5)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    r = generate(Surface.from_arrays(v @ rot.T, t), Settings(resolution=10, time_budget=6.0))
+    fits = [a for a in r.report["final"]["attempts"] if a["kind"] == "fit" and "branch" not in a]
+    assert fits and not any(a["kept"] for a in fits)
+    assert [w for w in r.report["warnings"] if "fit refinement to" in w and "was not kept" in w], r.report["warnings"]
