@@ -93,7 +93,7 @@ from .quality import scaled_jacobian
 from .recut import recut_additions
 from .restriction import restrict
 from .smoothing import relax_outer_layers
-from .solids import component_solids, solid_numbers, solid_of_shell
+from .solids import component_solids, mesh_volumes, solid_numbers, solid_of_shell, solid_volumes
 from .spot_refinement import coarse_leaves_of_spots, fill_concave_notches, match_points
 from .thickness import cast_rays
 from .topology import grown_by_hex_rings, hex_components
@@ -234,8 +234,38 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
                                      "bound_rel": settings.max_deviation}
     solid = _hex_solids(best)
     final_report["hexes_per_solid"] = np.bincount(solid, minlength=context.n_solids).tolist()
+    share = (mesh_volumes(best.points, best.hexes, solid, context.n_solids)
+             / solid_volumes(surface.vertices, surface.triangles, context.tri_shell, context.shell_solid))
+    final_report["volume_share_per_solid"] = [round(float(x), 6) for x in share]
+    runner.extra.setdefault("warnings", []).extend(_volume_warnings(share, final_report["hexes_per_solid"],
+                                                                    best.context.octree.frame, settings))
     runner.extra["final"] = final_report
     return best.points, best.hexes, {"kind": best.kind.astype(np.int32), "solid": solid}, best.context.octree
+
+
+#: a solid's mesh filling less than the first share of its volume or more than the second
+#: gets a warning (the buffer layer is on the surface: 0.97-1.0 on meshes that keep every part;
+#: the tips of a 30:1:1 ellipsoid lost at resolution 10: 0.61; two boxes 0.01 apart bridged
+#: into one mesh: 1.96)
+VOLUME_SHARE_RANGE = (0.8, 1.2)
+
+
+def _volume_warnings(share, hexes_per_solid, frame, settings):
+    """Warnings for solids whose mesh fills far less of their volume than they enclose (parts
+    thinner than the finest cells lost; a solid without hexes is reported where its core is
+    missing) or far more (the mesh bridges a gap to another solid)."""
+    finest = float(frame.unit * frame.cell_size(frame.max_level))
+    advice = (f"thinner than the finest cells ({finest:.4g} input units); raise max_refinement (now "
+              f"{settings.max_refinement}) or the density")
+    out = []
+    for k, (x, n) in enumerate(zip(share, hexes_per_solid)):
+        if n and x < VOLUME_SHARE_RANGE[0]:
+            out.append(f"the mesh of solid {k} fills only {100 * x:.1f}% of its volume: parts of it are lost, "
+                       f"being {advice}")
+        elif x > VOLUME_SHARE_RANGE[1]:
+            out.append(f"the mesh of solid {k} fills {x:.2f} times its volume: it bridges a gap to another solid "
+                       f"{advice}")
+    return out
 
 
 def _hex_solids(best):

@@ -33,6 +33,32 @@ def signed_volumes(vertices, triangles, labels) -> np.ndarray:
     return np.bincount(labels, weights=six_vol, minlength=labels.max() + 1) / 6.0
 
 
+def solid_volumes(vertices, triangles, tri_shell, shell_solid) -> np.ndarray:
+    """(n_solids,) enclosed volume of every solid (its outer shell's minus its cavities'), by
+    solid number (:func:`solid_numbers`), input units cubed. Computed about the bounding-box
+    centre (no cancellation for a model far from the origin)."""
+    centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+    shell = signed_volumes(vertices - centre, triangles, tri_shell)
+    numbers = solid_numbers(shell_solid)
+    return np.bincount(numbers, weights=shell, minlength=int(numbers.max()) + 1)
+
+
+def mesh_volumes(points, hexes, solid, n_solids) -> np.ndarray:
+    """(n_solids,) volume of every solid's hexes (``solid`` (H,) 0-based numbers), input units
+    cubed: the volume inside their boundary quads (outward, each split into two triangles),
+    about the points' bounding-box centre."""
+    from .topology import boundary_quads
+
+    if hexes.shape[0] == 0:
+        return np.zeros(n_solids)
+    quads, owner = boundary_quads(hexes)
+    centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    q = points[quads] - centre  # (B, 4, 3)
+    six = (np.einsum("ij,ij->i", q[:, 0], np.cross(q[:, 1], q[:, 2]))
+           + np.einsum("ij,ij->i", q[:, 0], np.cross(q[:, 2], q[:, 3])))
+    return np.bincount(np.asarray(solid)[owner], weights=six, minlength=n_solids) / 6.0
+
+
 def solid_numbers(shell_solid) -> np.ndarray:
     """(n_shells,) 0-based number of the solid of every shell (``shell_solid`` from
     :func:`solid_of_shell`): solids numbered in the order of their outer shells' ids."""

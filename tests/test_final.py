@@ -245,3 +245,32 @@ def test_a_wall_too_thin_for_every_cell_is_refused_with_the_settings_to_change()
     v = v * np.array([1.0, 1.0, 0.01]) / np.ptp(v, axis=0)
     with pytest.raises(SurfaceError, match=r"finest cells are 0\.0156\d* input units.*raise max_refinement \(now 3\)"):
         generate(Surface.from_arrays(v, t), Settings(resolution=8, time_budget=5.0))
+
+
+def test_solids_whose_mesh_loses_or_bridges_volume_are_warned_about():
+    """Every final report has each solid's meshed volume share; a thin torus reduced to a
+    fragment (2% of its volume) and two boxes bridged across a gap finer than the cells (twice
+    the first box's volume, nothing for the second) get a warning naming the solid and the
+    settings; a plain sphere gets neither."""
+    from core.samples import box, uv_torus
+
+    v, t = icosphere(1.0, 3)
+    plain = generate(Surface.from_arrays(v, t), Settings(resolution=12, time_budget=2.0))
+    (share,) = plain.report["final"]["volume_share_per_solid"]
+    assert 0.95 < share <= 1.01
+    assert not [w for w in plain.report["warnings"] if "of its volume" in w or "times its volume" in w]
+
+    v, t = uv_torus(1.0, 0.02, 96, 12)
+    thin = generate(Surface.from_arrays(v, t), Settings(resolution=12, time_budget=2.0))
+    (share,) = thin.report["final"]["volume_share_per_solid"]
+    assert share < 0.1
+    assert [w for w in thin.report["warnings"]
+            if w.startswith("the mesh of solid 0 fills only") and "raise max_refinement (now 3)" in w]
+
+    v1, t1 = box(size=(1.0, 1.0, 0.45))
+    v, t = np.concatenate([v1, v1 + [0.0, 0.0, 0.5]]), np.concatenate([t1, t1 + len(v1)])
+    bridged = generate(Surface.from_arrays(v, t), Settings(resolution=6, time_budget=2.0, max_refinement=1))
+    first, second = bridged.report["final"]["volume_share_per_solid"]
+    assert 1.9 < first < 2.1 and second == 0.0
+    assert [w for w in bridged.report["warnings"]
+            if w.startswith("the mesh of solid 0 fills 2.0") and "bridges a gap to another solid" in w]
