@@ -63,6 +63,11 @@
    the authors' count 0.6186 -> 0.6252, pear there 0.6258 -> 0.6312; 20-26 s more each), the
    others are unchanged.
 
+10. **rescue** (:mod:`.rescue`): a best mesh that still has inverted hexes (surface spikes
+    sharper than the cells) gets them untangled with their nodes free, surface nodes leaving the
+    surface there (``report["final"]["rescue"]``, a warning saying how far); a valid mesh is
+    untouched.
+
 **Finish now**: when the run's ``finish()`` turns true (:func:`.pipeline.generate`), the
 optimisation running stops as if its budget were spent (once its untangling is over), no
 further attempt or restart starts, and the best mesh so far is the result
@@ -91,6 +96,7 @@ from .octree import split_leaves
 from .optimize import STOP_HANDED_OVER, OptimizeOptions, optimize_mesh
 from .quality import scaled_jacobian
 from .recut import recut_additions
+from .rescue import untangle_off_surface
 from .restriction import restrict
 from .smoothing import relax_outer_layers
 from .solids import component_solids, mesh_volumes, solid_numbers, solid_of_shell, solid_volumes
@@ -208,6 +214,7 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
     best = _mesh_from_core(context, cleared, settings.time_budget, runner.timed, "optimise", hand_over=MAX_REFINEMENTS > 0)
     best, attempts, spent = _improve_from(best, best.optimisation["seconds"], top_level=True)
     best, attempts = _restarted(context, cleared, best, attempts, spent)
+    best, rescue = _rescued(best)
     final_report = {
         "n_core_hexes": best.n_core,
         "n_buffer_hexes": int(best.hexes.shape[0] - best.n_core),
@@ -223,7 +230,11 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
         "work_seconds": round(spent + sum(a["work_seconds"] for a in attempts if a["kind"] == "restart"), 4),
         # ``finish()`` ended the optimisation early (:func:`.pipeline.generate`)
         "finished_early": bool(runner.finished_early),
+        # inverted hexes left by the optimisation, untangled off the surface (:mod:`.rescue`)
+        "rescue": rescue,
     }
+    if rescue is not None and rescue["accepted"]:
+        runner.extra.setdefault("warnings", []).append(_rescue_warning(rescue, surface_diagonal(surface)))
     if settings.max_deviation > 0:  # usually measured already by the fit rule
         runner.step("deviation", 0.0, "deviation...")
         worst, _, dists = _deviation(best)
@@ -266,6 +277,28 @@ def _volume_warnings(share, hexes_per_solid, frame, settings):
             out.append(f"the mesh of solid {k} fills {x:.2f} times its volume: it bridges a gap to another solid "
                        f"{advice}")
     return out
+
+
+def _rescued(best):
+    """``(best, report)``: ``best`` with its inverted hexes untangled off the surface
+    (:func:`.rescue.untangle_off_surface`; its deviation measured again), or as it was (report
+    None: none inverted)."""
+    n_core_points = best.core_node_dual.shape[0]
+    surface_nodes = np.arange(best.points.shape[0]) >= n_core_points
+    points, report = untangle_off_surface(best.points, best.hexes, surface_nodes,
+                                          _closest_point_projector(best.context.dist))
+    if report is None or not report["accepted"]:
+        return best, report
+    return replace(best, points=points, sj=scaled_jacobian(points, best.hexes), deviation=None), report
+
+
+def _rescue_warning(rescue, diagonal):
+    x, y, z = rescue["where"] or (float("nan"),) * 3
+    offset = rescue["max_surface_offset"]
+    return (f"{rescue['n_inverted_before'] - rescue['n_inverted_after']} inverted hexes were untangled by letting "
+            f"{rescue['n_moved_surface_nodes']} surface nodes leave the surface, by up to {offset:.4g} input units "
+            f"({100 * offset / diagonal:.2f}% of the bounding-box diagonal) near ({x:.4g}, {y:.4g}, {z:.4g}): "
+            "the surface has spikes or folds sharper than the cells there; a higher resolution follows it closer")
 
 
 def _hex_solids(best):

@@ -274,3 +274,35 @@ def test_solids_whose_mesh_loses_or_bridges_volume_are_warned_about():
     assert 1.9 < first < 2.1 and second == 0.0
     assert [w for w in bridged.report["warnings"]
             if w.startswith("the mesh of solid 0 fills 2.0") and "bridges a gap to another solid" in w]
+
+
+def test_inverted_hexes_left_by_the_optimiser_are_untangled_off_the_surface(monkeypatch):
+    """The last resort (:mod:`core.rescue`): a final mesh with an inverted buffer hex (here
+    folded on purpose after the optimisation: one surface node pushed through its core quad)
+    comes out valid, its surface nodes there off the surface, with a warning saying how far."""
+    import core.final as final
+    from core.rescue import untangle_off_surface
+
+    real = final.optimize_mesh
+
+    def folded(points, hexes, surface_nodes, *args, **kwargs):
+        new, report = real(points, hexes, surface_nodes, *args, **kwargs)
+        buffer_hex = hexes[-1]  # buffer hexes come last: nodes 0-3 on the core, 4-7 on the surface
+        new = new.copy()
+        new[buffer_hex[4]] = new[buffer_hex[0]] - 0.5 * (new[buffer_hex[4]] - new[buffer_hex[0]])
+        return new, report
+
+    monkeypatch.setattr(final, "optimize_mesh", folded)
+    monkeypatch.setattr(final, "_improve_from", lambda best, spent, top_level: (best, [], spent))
+    v, t = icosphere(1.0, 3)
+    surface = Surface.from_arrays(v, t)
+    result = generate(surface, Settings(resolution=10, time_budget=2.0))
+    rescue = result.report["final"]["rescue"]
+    assert rescue["accepted"] and rescue["n_inverted_before"] >= 1 and rescue["n_inverted_after"] == 0
+    assert result.cell_data["scaled_jacobian"].min() > 0 and result.report["n_sj_below_0"] == 0
+    assert 0 < rescue["max_surface_offset"] < 0.2 and rescue["n_moved_surface_nodes"] >= 1
+    assert [w for w in result.report["warnings"] if "inverted hexes were untangled by letting" in w]
+    assert not [w for w in result.report["warnings"] if "not valid for a solver" in w]
+    # a valid mesh is left as it is
+    points, report = untangle_off_surface(result.points, result.hexes, np.zeros(len(result.points), bool), None)
+    assert report is None and np.array_equal(points, result.points)
