@@ -265,7 +265,7 @@ def _volume_warnings(share, hexes_per_solid, frame, settings):
     """Warnings for solids whose mesh fills far less of their volume than they enclose (parts
     thinner than the finest cells lost; a solid without hexes is reported where its core is
     missing) or far more (the mesh bridges a gap to another solid)."""
-    finest = float(frame.unit * frame.cell_size(frame.max_level))
+    finest = frame.finest_cell
     advice = (f"thinner than the finest cells ({finest:.4g} input units); raise max_refinement (now "
               f"{settings.max_refinement}) or the density")
     out = []
@@ -732,8 +732,7 @@ def _core_with_layer(c: _Context, core_in, timed, warm=None) -> _Layered:
     keep, restrict_report = timed("restriction", restriction)
     keep, solids = components(keep)
     if keep.sum() == 0:
-        frame, st = c.octree.frame, c.settings
-        finest = float(frame.unit * frame.cell_size(frame.max_level))
+        finest, st = c.octree.frame.finest_cell, c.settings
         raise SurfaceError(
             "no core mesh is left inside the surface: the model is too thin for this density (its finest "
             f"cells are {finest:.4g} input units; a wall needs a few across it); raise max_refinement (now "

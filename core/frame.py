@@ -38,6 +38,11 @@ class OctreeFrame:
         """Cell side at ``level`` in grid units (integer array or int)."""
         return np.left_shift(1, self.max_level + 1 - np.asarray(level, dtype=np.int64))
 
+    @property
+    def finest_cell(self) -> float:
+        """Side of the finest cells a leaf may have (level ``max_level``), in input units."""
+        return float(self.unit * self.cell_size(self.max_level))
+
     def to_grid(self, points: np.ndarray) -> np.ndarray:
         """Input units -> grid units (float64)."""
         return (np.asarray(points, dtype=np.float64) - self.origin) / self.unit

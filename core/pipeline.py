@@ -132,7 +132,7 @@ def thin_feature_warnings(surface, octree, max_regions=5) -> list:
     (or bridges a gap); each names the thickness and where it is, in input units."""
     from .repair import thin_regions
 
-    finest = float(octree.frame.unit * octree.frame.cell_size(octree.frame.max_level))
+    finest = octree.frame.finest_cell
     regions = thin_regions(surface.vertices, surface.triangles, 2.0 * finest)
     out = []
     for (x, y, z), thickness in regions[:max_regions]:
