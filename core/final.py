@@ -283,6 +283,8 @@ def _rescued(best):
     """``(best, report)``: ``best`` with its inverted hexes untangled off the surface
     (:func:`.rescue.untangle_off_surface`; its deviation measured again), or as it was (report
     None: none inverted)."""
+    if best.sj.min() > 0:  # the attempt's SJ is known: no whole-mesh pass for a valid mesh
+        return best, None
     n_core_points = best.core_node_dual.shape[0]
     surface_nodes = np.arange(best.points.shape[0]) >= n_core_points
     points, report = untangle_off_surface(best.points, best.hexes, surface_nodes,
