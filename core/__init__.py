@@ -9,6 +9,7 @@ from .errors import (  # noqa: F401
     CancelledError,
     HexMeshError,
     InputFormatError,
+    MeshError,
     ResourceLimitError,
     StageNotAvailableError,
     SurfaceError,
@@ -19,6 +20,10 @@ __version__ = "0.1.0"
 
 def __getattr__(name):
     # lazy public API, so that ``import core`` stays cheap: core.generate, core.Settings, ...
+    if name == "reoptimize":
+        from .existing_mesh import reoptimize
+
+        return reoptimize
     if name in ("generate", "HexMeshResult"):
         from . import pipeline
 

@@ -1,4 +1,6 @@
-"""Command line: ``python -m core mesh INPUT -o OUTPUT.vtk [options]``.
+"""Command line: ``python -m core mesh INPUT -o OUTPUT.vtk [options]``, ``python -m core optimize
+MESH --surface SURFACE -o OUTPUT.vtk [options]`` (move the nodes of an existing hex mesh again,
+:func:`core.reoptimize`) and ``python -m core sample NAME -o FILE``.
 
 Errors exit non-zero with one line on stderr, never a traceback (``--debug`` shows it).
 Exit codes: 0 success, 1 bad input or settings, 2 usage, 3 internal error, 130 interrupted.
@@ -80,12 +82,41 @@ def add_mesh_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
     return parser
 
 
+def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the options of the ``optimize`` command: ``mesh`` (a hex mesh: .vtk, .vtu or .mesh),
+    ``--surface`` and ``-o/--output`` (required), ``--report``, ``--quality-target``,
+    ``--time-budget``, ``--max-deviation``, ``--seed``, ``--finish-after``, the format options,
+    ``--force`` and ``-q/--quiet``."""
+    m = parser
+    m.add_argument("mesh", help="hex mesh file to optimise: .vtk, .vtu or .mesh (medit)")
+    m.add_argument("--surface", required=True, help="the closed surface it fills: .raw, .stl, .obj, .off or .ply")
+    m.add_argument("-o", "--output", required=True, help="hex mesh file (the formats of the mesh command)")
+    m.add_argument("--element-type", choices=("C3D8", "C3D8R", "C3D8I"), help="Abaqus element type (default C3D8)")
+    m.add_argument("--msh-version", choices=("4.1", "2.2"), help="Gmsh file version (default 4.1)")
+    m.add_argument("--report", help="write a JSON report (quality before and after, moves, seconds)")
+    m.add_argument("--quality-target", type=float, help="min scaled Jacobian at which it stops (default 0.65)")
+    m.add_argument("--time-budget", type=float, help="optimisation budget in work seconds (default 120)")
+    m.add_argument("--max-deviation", type=float,
+                   help="the deviation from the surface the report compares with, share of the diagonal (default 0.005)")
+    m.add_argument("--finish-after", type=float, metavar="SECONDS",
+                   help="wall seconds after which it stops and keeps the best nodes so far (default: none)")
+    m.add_argument("--seed", type=int, help="random seed (default 0)")
+    m.add_argument("--binary", action="store_true", help="binary output (VTK legacy, Gmsh 4.1)")
+    m.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    m.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    return parser
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m core", description="All-hex meshing of closed triangle surfaces.")
     p.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     sub = p.add_subparsers(dest="command", required=True)
 
     add_mesh_arguments(sub.add_parser("mesh", help="mesh a closed triangle surface"))
+
+    add_optimize_arguments(sub.add_parser(
+        "optimize", help="optimise the nodes of an existing hex mesh again (e.g. edited by hand), its boundary on "
+        "the surface"))
 
     s = sub.add_parser("sample", help="write a built-in sample surface (for demos and tests)")
     s.add_argument("name", choices=("sphere", "torus", "blob", "nested_spheres", "box"))
@@ -266,6 +297,52 @@ def _cmd_mesh(args) -> int:
     return 0
 
 
+def optimize_file(args, out=None, err=None, finish_on_interrupt=False) -> dict:
+    """Optimise the hex mesh ``args.mesh`` on the surface ``args.surface`` into ``args.output``
+    (options of :func:`add_optimize_arguments`), as :func:`mesh_file` does for meshing: the
+    outputs are checked first, progress and warnings go to ``err``, the summary to ``out``; the
+    mesh's other cell data (``kind``, ``solid``) is written back with the new
+    ``scaled_jacobian``. Returns the report (plus ``input``, ``surface``, ``output``)."""
+    from .exchange import HEX_FORMATS, read_hex_mesh, read_surface
+    from .existing_mesh import reoptimize
+
+    out = out if out is not None else sys.stdout
+    err = err if err is not None else sys.stderr
+    settings = settings_from_args(argparse.Namespace(stage="final", **{
+        name: getattr(args, name, None) for name in ("quality_target", "time_budget", "max_deviation", "seed")}))
+    finish = FinishRequest(err, getattr(args, "finish_after", None))
+    ext = check_output(args.output, args.force, HEX_FORMATS)
+    if args.report and os.path.exists(args.report) and not args.force:
+        raise HexMeshError(f"report {args.report} exists; pass --force to overwrite it")
+    t0 = time.perf_counter()
+    points, hexes, cell_data = read_hex_mesh(args.mesh)
+    surface = read_surface(args.surface)
+
+    def progress(stage, fraction, message):
+        finish.stage(stage)
+        if not args.quiet and fraction == 0.0:
+            print(f"[{time.perf_counter() - t0:7.2f}s] {message}", file=err)
+
+    with finish.installed() if finish_on_interrupt else contextlib.nullcontext():
+        result = reoptimize(points, hexes, surface, settings, progress=progress, finish=finish.requested)
+    result.cell_data = dict({k: v for k, v in cell_data.items() if len(v) == len(hexes)}, **result.cell_data)
+    write_hex(args.output, ext, result, args)
+    report = dict(result.report, input=os.path.abspath(args.mesh), surface=os.path.abspath(args.surface),
+                  output=os.path.abspath(args.output))
+    if args.report:
+        write_report(args.report, report)
+    for warning in result.report.get("warnings", []):
+        print(f"warning: {warning}", file=err)
+    before = result.report["reoptimize"]["min_sj_before"]
+    print(f"min SJ {before:.4f} -> " + summary_line(result.report, args.output), file=out)
+    return report
+
+
+def _cmd_optimize(args) -> int:
+    optimize_file(args, finish_on_interrupt=True)
+    return 0
+
+
 def _cmd_sample(args) -> int:
     from . import samples
     from .exchange import write_surface
@@ -292,6 +369,8 @@ def main(argv=None) -> int:
     try:
         if args.command == "mesh":
             return _cmd_mesh(args)
+        if args.command == "optimize":
+            return _cmd_optimize(args)
         return _cmd_sample(args)
     except (HexMeshError, ValueError) as exc:
         if args.debug:

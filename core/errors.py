@@ -25,5 +25,11 @@ class CancelledError(HexMeshError):
     """The run was cancelled through the ``cancel`` callback; no partial result exists."""
 
 
+class MeshError(HexMeshError):
+    """A hex mesh handed to the core (to optimise it again) is unusable: bad shapes or node
+    indices, repeated nodes, faces of more than two hexes or of two with the same orientation,
+    an open boundary."""
+
+
 class ResourceLimitError(HexMeshError):
     """The requested mesh would exceed a size or memory limit."""

@@ -1,0 +1,222 @@
+"""Optimise the nodes of an existing hex mesh again: the "fix" step after editing it by hand.
+
+:func:`reoptimize` takes a hex mesh (any conforming all-hex mesh of the surface: one this core
+made, then edited in Blender, or another mesher's) and the closed surface it fills, and moves
+its nodes, never its connectivity: the boundary nodes go back to their closest surface points
+(they stay on the surface from then on), inverted hexes are untangled, and the optimiser of the
+final stage (:mod:`.optimize`: Jacobian-controlled sweeps and the max-min polish) raises the min
+scaled Jacobian within ``settings.time_budget`` work seconds, stopping at
+``settings.quality_target``. ``movable`` limits the moves to part of the mesh (e.g. the hexes a
+user selected): every other node stays exactly where it is.
+
+Conventions: points in input units, hexes in VTK_HEXAHEDRON order (positive orientation: a
+hex whose corners are all inverted is reported, not reordered), the boundary = the quads of
+exactly one hex. There is no octree here, so nothing is refined or re-cut: a spot the template
+geometry limits stays where it is (a new run of :func:`core.generate` changes that).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .errors import CancelledError, MeshError
+from .final import AIM_SJ_FLOOR
+from .fit_refinement import surface_diagonal
+from .hausdorff import two_sided_distances
+from .optimize import OptimizeOptions, optimize_mesh
+from .pipeline import HexMeshResult, _repaired
+from .quality import quality_summary, scaled_jacobian
+from .rescue import untangle_off_surface
+from .resources import peak_rss_mb
+from .settings import Settings
+from .topology import boundary_quads, conformity
+from .untangle import untangle_rounds
+
+#: a boundary node farther than this share of the bounding-box diagonal from the surface, before
+#: it is put back on it, gets a warning: the mesh may not be one of this surface
+FAR_FROM_SURFACE_REL = 0.05
+
+
+def validated_mesh(points, hexes):
+    """``(points (V, 3) float64 copy, hexes (H, 8) int64)`` of a hex mesh to optimise; raises
+    :class:`~.errors.MeshError` saying what is wrong (shape, non-finite coordinates, node
+    indices out of range, a hex with a repeated node, a face of more than two hexes or of two
+    with the same orientation, a boundary edge not in exactly two boundary quads)."""
+    p = np.array(points, dtype=np.float64, copy=True)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise MeshError(f"the hex mesh's points must have shape (V, 3), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise MeshError(f"{int(np.count_nonzero(~np.isfinite(p).all(axis=1)))} nodes of the hex mesh have "
+                        "non-finite coordinates")
+    h = np.asarray(hexes)
+    if h.size == 0:
+        raise MeshError("the hex mesh has no hexes")
+    if h.ndim != 2 or h.shape[1] != 8 or not np.issubdtype(h.dtype, np.integer):
+        raise MeshError(f"the hexes must be an (H, 8) integer array, got {h.shape} {h.dtype}")
+    h = h.astype(np.int64)
+    if h.min() < 0 or h.max() >= p.shape[0]:
+        raise MeshError(f"hex node indices must be in [0, {p.shape[0]}), got {h.min()} .. {h.max()}")
+    s = np.sort(h, axis=1)
+    repeated = np.flatnonzero(np.any(s[:, 1:] == s[:, :-1], axis=1))
+    if repeated.size:
+        raise MeshError(f"{repeated.size} hexes repeat a node (hex {int(repeated[0])}: {h[repeated[0]].tolist()}); "
+                        "every hex needs 8 distinct nodes")
+    c = conformity(h)
+    if c.n_faces_shared_by_more_than_two:
+        raise MeshError(f"{c.n_faces_shared_by_more_than_two} faces are shared by more than two hexes: "
+                        "the hex mesh is not conforming")
+    if c.n_shared_faces_same_orientation:
+        raise MeshError(f"{c.n_shared_faces_same_orientation} faces are shared by two hexes with the same "
+                        "orientation: the hexes are not consistently ordered (VTK_HEXAHEDRON order)")
+    if c.n_non_manifold_boundary_edges:
+        raise MeshError(f"{c.n_non_manifold_boundary_edges} boundary edges are not in exactly two boundary "
+                        "quads: the boundary is not a closed surface")
+    return p, h
+
+
+def _movable_mask(movable, n):
+    if movable is None:
+        return np.ones(n, dtype=bool)
+    m = np.asarray(movable)
+    if m.shape != (n,) or m.dtype != bool:
+        raise ValueError(f"movable must be a ({n},) bool array, got {m.shape} {m.dtype}")
+    return m.copy()
+
+
+def reoptimize(points, hexes, surface, settings: Settings | None = None, movable=None, progress=None,
+               cancel=None, finish=None) -> HexMeshResult:
+    """Move the nodes of the hex mesh ``points`` (V, 3) / ``hexes`` (H, 8) (input units, VTK
+    order) to raise its min scaled Jacobian, its boundary nodes on ``surface`` (a
+    :class:`~.surface.Surface`, repaired and checked as by :func:`core.generate`).
+
+    ``settings``: ``quality_target`` (stop there), ``time_budget`` (work seconds), ``seed``,
+    ``max_deviation`` (the bound the report compares with) of :class:`~.settings.Settings`;
+    the density settings do not apply. ``movable`` (V,) bool: only these nodes move (default
+    all). ``progress(stage, fraction, message)``, ``cancel()`` and ``finish()`` as for
+    :func:`core.generate` (stages ``check``, ``distance_index``, ``project``, ``untangle``,
+    ``optimise``, ``deviation``, ``report``; ``finish`` ends the optimisation with the best
+    nodes so far).
+
+    Returns a :class:`~.pipeline.HexMeshResult` (``stage`` ``"reoptimize"``) with the same
+    hexes, the new points, ``cell_data["scaled_jacobian"]`` and a report: ``n_vertices``,
+    ``n_hexes``, the quality summary (:func:`core.quality.quality_summary`), ``seconds_total``,
+    ``peak_rss_mb``, ``settings``, ``warnings`` and ``reoptimize``: ``min_sj_before`` (the mesh
+    as given), ``n_inverted_before``, ``n_boundary_nodes``, ``n_movable``, ``n_moved``,
+    ``max_move`` (input units), ``max_surface_projection`` (how far a movable boundary node
+    was from the surface), ``untangle``, ``optimisation`` (:func:`.optimize.optimize_mesh`'s
+    report), ``rescue`` (:mod:`.rescue`, None when nothing stayed inverted) and ``deviation``
+    (two-sided, ``max`` input units, ``max_rel`` / ``mean_rel`` of the diagonal, ``bound_rel``).
+
+    Raises :class:`~.errors.MeshError` for an unusable hex mesh,
+    :class:`~.errors.SurfaceError` for an unusable surface, ValueError for bad settings or
+    ``movable``, :class:`~.errors.CancelledError` when cancelled (nothing is returned).
+    """
+    from .distance import TriangleSurfaceDistance
+
+    settings = (settings or Settings()).validated()
+    t_start = time.perf_counter()
+
+    def step(stage, fraction, message):
+        if cancel is not None and cancel():
+            raise CancelledError("optimisation of the hex mesh cancelled")
+        if progress is not None:
+            progress(stage, float(fraction), message)
+
+    step("check", 0.0, "checking the hex mesh and the surface")
+    p0, hexes = validated_mesh(points, hexes)
+    movable = _movable_mask(movable, p0.shape[0])
+    surface, repair_report = _repaired(surface, settings)
+    surface.check()
+    step("distance_index", 0.0, "distance index of the surface")
+    dist = TriangleSurfaceDistance(surface.vertices, surface.triangles)
+    diagonal = surface_diagonal(surface)
+
+    quads, _ = boundary_quads(hexes)
+    on_surface = np.zeros(p0.shape[0], dtype=bool)
+    on_surface[quads.ravel()] = True
+    sj_before = scaled_jacobian(p0, hexes)
+
+    step("project", 0.0, "putting the boundary nodes on the surface")
+    p = p0.copy()
+    put = np.flatnonzero(on_surface & movable)
+    projection = 0.0
+    if put.size:
+        far, closest = dist.closest_points(p[put])[:2]
+        projection = float(far.max())
+        p[put] = closest
+    fixed = ~movable
+    tri_normals = surface.triangle_normals
+
+    def closest_with_normal(q):
+        _, cp, tri, _ = dist.closest_points(q)
+        return cp, tri_normals[tri]
+
+    step("untangle", 0.0, "untangling inverted hexes")
+    p, untangle_report = untangle_rounds(p, hexes, on_surface, closest_with_normal, fixed=fixed, cancel=cancel)
+    options = OptimizeOptions(target_sj=max(settings.quality_target, AIM_SJ_FLOOR), stop_sj=settings.quality_target,
+                              time_budget=settings.time_budget, seed=settings.seed)
+    step("optimise", 0.0, "optimising")
+    p, opt_report = optimize_mesh(p, hexes, on_surface, lambda q: dist.closest_points(q)[1], options, fixed=fixed,
+                                  progress=lambda f, m: step("optimise", f, m), cancel=cancel, finish=finish)
+    p, rescue = untangle_off_surface(p, hexes, on_surface, lambda q: dist.closest_points(q)[1], fixed=fixed)
+
+    step("deviation", 0.0, "distance between the boundary and the surface")
+    _, both, _ = two_sided_distances(p, hexes, surface.vertices, surface.triangles, dist)
+    deviation = {"max": float(both.max()), "max_rel": float(both.max()) / diagonal,
+                 "mean_rel": float(both.mean()) / diagonal, "bound_rel": settings.max_deviation}
+    step("report", 0.0, "measuring quality")
+    sj = scaled_jacobian(p, hexes)
+    moved = np.linalg.norm(p - p0, axis=1)
+    report = {
+        "stage": "reoptimize",
+        "n_vertices": int(p.shape[0]),
+        "n_hexes": int(hexes.shape[0]),
+        "seconds_total": round(time.perf_counter() - t_start, 4),
+        "peak_rss_mb": peak_rss_mb(),
+        "settings": settings.as_dict(),
+        "repair": repair_report,
+    }
+    report.update(quality_summary(p, hexes))
+    report["reoptimize"] = {
+        "min_sj_before": float(sj_before.min()),
+        "n_inverted_before": int(np.count_nonzero(sj_before <= 0)),
+        "n_boundary_nodes": int(np.count_nonzero(on_surface)),
+        "n_movable": int(np.count_nonzero(movable)),
+        "n_moved": int(np.count_nonzero(moved > 0)),
+        "max_move": float(moved.max()),
+        "max_surface_projection": projection,
+        "untangle": untangle_report,
+        "optimisation": opt_report,
+        "rescue": rescue,
+        "deviation": deviation,
+        "finished_early": opt_report["stop_reason"] == "finished on request",
+    }
+    report["warnings"] = _warnings(report, settings, diagonal)
+    step("report", 1.0, "done")
+    return HexMeshResult(p, hexes, "reoptimize", {"scaled_jacobian": sj}, report)
+
+
+def _warnings(report, settings, diagonal):
+    r = report["reoptimize"]
+    out = []
+    if r["max_surface_projection"] > FAR_FROM_SURFACE_REL * diagonal:
+        out.append(f"boundary nodes were up to {100 * r['max_surface_projection'] / diagonal:.1f}% of the "
+                   "bounding-box diagonal from the surface before they were put back on it: is this hex mesh one "
+                   "of this surface?")
+    n_inverted, n_degenerate = report["n_sj_below_0"], report["n_degenerate"]
+    if n_inverted or n_degenerate:
+        out.append(f"{n_inverted} inverted and {n_degenerate} degenerate hexes are left (min scaled Jacobian "
+                   f"{report['min_sj']:.3f}): the mesh is not valid for a solver; raise the time budget (now "
+                   f"{settings.time_budget:g} work seconds), let more nodes move, or mesh the surface again")
+    dev = r["deviation"]
+    if settings.max_deviation > 0 and dev["max_rel"] > settings.max_deviation:
+        out.append(f"the mesh boundary is up to {100 * dev['max_rel']:.2f}% of the bounding-box diagonal "
+                   f"({dev['max']:.4g} input units) from the surface, more than max_deviation "
+                   f"({100 * settings.max_deviation:.2f}%): optimising cannot add nodes; mesh the surface again at a "
+                   "higher resolution")
+    if r["finished_early"] and report["min_sj"] is not None and report["min_sj"] < settings.quality_target:
+        out.append(f"finished on request at min scaled Jacobian {report['min_sj']:.3f}, below the quality target "
+                   f"{settings.quality_target:g}: the best nodes so far")
+    return out
