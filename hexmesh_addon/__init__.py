@@ -3,10 +3,10 @@
 Modules, one job each:
 
 * :mod:`.properties` - scene settings, cage links (``object.hexmesh``), job state
-* :mod:`.operators` - ``hexmesh.generate`` (modal worker / synchronous), cancel, finish now, inspect, export
+* :mod:`.operators` - ``hexmesh.generate`` (modal worker / synchronous), cancel, finish now, inspect, update quality, optimise cage (modal / synchronous), export
 * :mod:`.io_operators` - File > Export (hex mesh, every core format) / Import (surface, hex mesh)
 * :mod:`.ui` - the View3D sidebar panel "Hex Mesh"
-* :mod:`.worker` - the meshing job (numpy only, runs in a thread)
+* :mod:`.worker` - the meshing and cage optimisation jobs (numpy only, run in a thread)
 * :mod:`.analysis` - per-hex data of the cage (boundary, depth, colours; numpy only)
 * :mod:`.transfer` - fast numpy <-> mesh transfer
 * :mod:`.cage` - the cage representation (documented there and in ``README_cage.md``)

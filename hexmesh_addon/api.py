@@ -228,6 +228,8 @@ def read_cage(obj):
     """
     if obj is None or obj.type != "MESH" or not cage_format.is_cage_mesh(obj.data):
         raise HexMeshError(f"'{getattr(obj, 'name', None)}' is not a hex cage")
+    if obj.mode == "EDIT":  # the mesh datablock lags behind Edit Mode until synced
+        obj.update_from_editmode()
     try:
         points, hexes, cell_data = cage_format.read_cage(obj.data)
     except ValueError as exc:
@@ -235,7 +237,23 @@ def read_cage(obj):
     matrix = np.array(obj.matrix_world, dtype=np.float64)
     if not np.array_equal(matrix, np.eye(4)):
         points = transfer.to_world(points, matrix)
+        if np.linalg.det(matrix[:3, :3]) < 0:  # a mirroring transform turns every hex inside out
+            hexes = hexes[:, MIRRORED_HEX_ORDER]
+    cell_data.update(measured_quality(points, hexes))
     return points, hexes, cell_data
+
+
+#: VTK hex node order of the same hex seen in a mirror (its two quads swapped): positive again
+MIRRORED_HEX_ORDER = (4, 5, 6, 7, 0, 1, 2, 3)
+
+
+def measured_quality(points, hexes):
+    """``{"scaled_jacobian", "edge_ratio"}`` (H,) float64 of the hexes at ``points``: what a
+    cage's stored attributes say until its nodes are moved; :func:`read_cage` measures them on
+    the points it returns, so an exported file never carries a stale quality."""
+    from ..core.quality import edge_ratio, scaled_jacobian
+
+    return {"scaled_jacobian": scaled_jacobian(points, hexes), "edge_ratio": edge_ratio(points, hexes)}
 
 
 def export_cage(obj, path, binary=True):
@@ -403,3 +421,157 @@ def _vec(values):
     from mathutils import Vector
 
     return Vector(values)
+
+
+# ---------------------------------------------------------------------------------------------
+# after editing a cage by hand: measure it again, optimise it again
+
+
+def _require_object_mode(obj, what):
+    if obj.mode == "EDIT":
+        raise HexMeshError(f"'{obj.name}' is in Edit Mode; switch to Object Mode to {what}")
+
+
+def _quality_report(report, points, hexes, sj):
+    """``report`` with the quality summary and histogram of ``points`` / ``hexes`` (a copy)."""
+    from ..core.quality import quality_summary
+    from .analysis import sj_histogram
+
+    out = dict(report)
+    out.update(quality_summary(points, hexes))
+    out["sj_histogram"] = sj_histogram(sj)
+    return out
+
+
+def _with_deviation(report, deviation):
+    final = dict(report.get("final") or {})
+    final["deviation"] = deviation
+    report["final"] = final
+    return report
+
+
+def _deviation_from_source(cage, points, hexes, bound_rel):
+    """The two-sided deviation of the cage's boundary from its source's surface (world space),
+    as the final stage reports it; None when the cage has no source."""
+    from ..core.hausdorff import two_sided_distances
+
+    source = cage.hexmesh.source
+    if source is None:
+        return None
+    vertices, triangles = surface_arrays(source)
+    _, distances, _ = two_sided_distances(points, hexes, vertices, triangles)
+    diagonal = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
+    return {"max": float(distances.max()), "max_rel": float(distances.max()) / diagonal,
+            "mean_rel": float(distances.mean()) / diagonal, "bound_rel": bound_rel}
+
+
+def update_cage_quality(obj):
+    """Measure a cage again from its current node positions (after moving nodes by hand) and
+    rewrite its quality attributes (``scaled_jacobian``, ``edge_ratio``, ``hex_center``,
+    ``scaled_jacobian_min``, the quality colours) and its report (quality summary, histogram,
+    deviation from the source's surface where the report had one; ``edited`` true). Returns the
+    new report. HexMeshError: not a cage, topology edited, in Edit Mode (switch to Object Mode
+    first; the operator does that)."""
+    cage = cage_of(obj)
+    if cage is None:
+        raise HexMeshError(f"'{getattr(obj, 'name', None)}' is not a hex cage (or a meshed object)")
+    _require_object_mode(cage, "measure it")
+    points, hexes, cell_data = read_cage(cage)
+    local = cage_format.cage_points(cage.data)
+    sj, er = cell_data["scaled_jacobian"], cell_data["edge_ratio"]
+    from .analysis import hex_centers
+
+    report = _quality_report(cage.hexmesh.report(), points, hexes, sj)
+    old_deviation = (report.get("final") or {}).get("deviation")
+    if old_deviation:
+        deviation = _deviation_from_source(cage, points, hexes, old_deviation.get("bound_rel", 0.005))
+        if deviation is not None:
+            report = _with_deviation(report, deviation)
+    report["edited"] = True
+    report_json = json.dumps(report, default=_json_default)
+    cage_format.write_quality(cage.data, sj, er, hex_centers(local, hexes))
+    cage.hexmesh.report_json = report_json
+    return report
+
+
+def selected_nodes(cage, rings=1):
+    """(V,) bool: the nodes of the hexes with a selected face (Edit Mode's face selection, e.g.
+    after *Select Bad Hexes*), grown by ``rings`` hex rings so the hexes around them can give
+    way. HexMeshError when no face is selected."""
+    from ..core.topology import grown_by_hex_rings
+
+    if cage.mode == "EDIT":
+        cage.update_from_editmode()
+    mesh = cage.data
+    selected = np.zeros(len(mesh.polygons), dtype=bool)
+    mesh.polygons.foreach_get("select", selected)
+    if not selected.any():
+        raise HexMeshError(f"no face of '{cage.name}' is selected: select the hexes to optimise (Select Bad Hexes) "
+                           "or optimise the whole cage")
+    hexes = cage_format.cage_hexes(mesh)
+    face_hex = transfer.get_attribute(mesh, "hex_index")
+    nodes = np.zeros(len(mesh.vertices), dtype=bool)
+    nodes[hexes[np.unique(face_hex[selected])].ravel()] = True
+    return grown_by_hex_rings(nodes, hexes, rings)
+
+
+def reoptimize_job(obj, *, selected_only=False, depsgraph=None, progress=None, cancel=None, finish=None,
+                   **settings):
+    """A :class:`~.worker.ReoptimizeJob` (not started) for the cage of ``obj``: its nodes in world
+    space, its source's surface, ``settings`` (``quality_target``, ``time_budget``, ``seed``,
+    ``max_deviation``) and, with ``selected_only``, only the nodes of :func:`selected_nodes`
+    movable. HexMeshError: not a cage, no source, a source that is not a closed mesh, nothing
+    selected, topology edited; ValueError: bad settings."""
+    from .worker import ReoptimizeJob
+
+    cage = cage_of(obj)
+    if cage is None:
+        raise HexMeshError(f"'{getattr(obj, 'name', None)}' is not a hex cage (or a meshed object)")
+    source = cage.hexmesh.source
+    if source is None:
+        raise HexMeshError(f"'{cage.name}' has no source object: without a surface its boundary nodes have "
+                           "nowhere to stay; mesh a closed mesh object instead")
+    config = make_settings(**settings)
+    points, hexes, _ = read_cage(cage)
+    movable = selected_nodes(cage) if selected_only else None
+    vertices, triangles = surface_arrays(source, depsgraph)
+    matrix = np.array(cage.matrix_world, dtype=np.float64)
+    to_local = None if np.array_equal(matrix, np.eye(4)) else np.linalg.inv(matrix)
+    return ReoptimizeJob(points, hexes, vertices, triangles, config, movable=movable, to_local=to_local,
+                         name=source.name, progress=progress, cancel=cancel, finish=finish)
+
+
+def finish_reoptimize(cage, job):
+    """Write a finished :class:`~.worker.ReoptimizeJob` into ``cage`` (main thread, Object Mode):
+    node positions, quality attributes and report (its ``reoptimize`` section, warnings and
+    deviation from the core). Raises its error (then the cage is unchanged)."""
+    from ..core.errors import CancelledError
+
+    if job.cancelled:
+        raise CancelledError("optimisation of the cage cancelled; nothing was changed")
+    if job.error is not None:
+        raise HexMeshError(job.error)
+    _require_object_mode(cage, "write the optimised nodes into it")
+    result, arrays = job.result, job.arrays
+    if len(cage.data.vertices) != result.points.shape[0]:
+        raise HexMeshError(f"'{cage.name}' changed while it was optimised; nothing was written")
+    sj = result.cell_data["scaled_jacobian"]
+    report = _quality_report(cage.hexmesh.report(), result.points, result.hexes, sj)
+    report = _with_deviation(report, result.report["reoptimize"]["deviation"])
+    report["reoptimize"] = result.report["reoptimize"]
+    report["warnings"] = list(result.report.get("warnings", []))
+    report["edited"] = False
+    report_json = json.dumps(report, default=_json_default)
+    cage_format.write_node_positions(cage.data, arrays["local_points"])
+    cage_format.write_quality(cage.data, sj, arrays["edge_ratio"], arrays["hex_centers"])
+    cage.hexmesh.report_json = report_json
+    return report
+
+
+def reoptimize_cage(obj, **options):
+    """Optimise the nodes of ``obj``'s cage again in the calling thread and write them in;
+    returns ``(cage, report)``. ``options`` as for :func:`reoptimize_job`. On any error the
+    cage is unchanged."""
+    job = reoptimize_job(obj, **options).run()
+    cage = cage_of(obj)
+    return cage, finish_reoptimize(cage, job)

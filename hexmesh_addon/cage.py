@@ -146,3 +146,39 @@ def read_cage(mesh):
         raise ValueError(f"mesh {mesh.name!r} is not a HexMesh cage")
     hexes = cage_hexes(mesh)
     return cage_points(mesh), hexes, cage_cell_data(mesh, hexes.shape[0])
+
+
+def write_node_positions(mesh, points):
+    """Move the cage's nodes to ``points`` (V, 3) float64, local coordinates: ``position`` and the
+    exact doubles (the connectivity and every other attribute stay as they are)."""
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    if points.shape[0] != len(mesh.vertices):
+        raise ValueError(f"{points.shape[0]} points for a cage of {len(mesh.vertices)} vertices")
+    mesh.attributes["position"].data.foreach_set("vector", points.astype(np.float32).ravel())
+    bits = points.view(np.int32).reshape(-1, 3, 2)
+    for axis, name in enumerate(CO64_NAMES):
+        transfer.set_attribute(mesh, name, "INT32_2D", "POINT", bits[:, axis])
+    mesh.update()
+
+
+def write_quality(mesh, sj, edge_ratio, hex_centers):
+    """Rewrite the cage's per-hex quality attributes in place from per-hex arrays (H,):
+    ``scaled_jacobian``, ``edge_ratio``, ``hex_center`` ((H, 3), local coordinates) on the faces
+    (found through ``hex_index``, so reordered faces get their own hex's value),
+    ``scaled_jacobian_min`` on the points and the ``quality_color`` corners."""
+    from .analysis import point_min, quality_colors
+
+    face_hex = transfer.get_attribute(mesh, "hex_index")
+    _, _, loop_total = transfer.polygon_corner_verts(mesh)
+    sj = np.asarray(sj, dtype=np.float64)
+    transfer.set_attribute(mesh, "scaled_jacobian", "FLOAT", "FACE", sj.astype(np.float32)[face_hex])
+    transfer.set_attribute(mesh, "edge_ratio", "FLOAT", "FACE", np.asarray(edge_ratio, dtype=np.float32)[face_hex])
+    transfer.set_attribute(mesh, "hex_center", "FLOAT_VECTOR", "FACE",
+                           np.asarray(hex_centers, dtype=np.float32)[face_hex])
+    hexes = cage_hexes(mesh)
+    transfer.set_attribute(mesh, "scaled_jacobian_min", "FLOAT", "POINT", point_min(hexes, sj, len(mesh.vertices)))
+    colors = np.repeat(quality_colors(sj, srgb=True)[face_hex], loop_total, axis=0)
+    transfer.set_attribute(mesh, COLOR_ATTRIBUTE, "BYTE_COLOR", "CORNER", colors)
+    mesh.color_attributes.active_color_name = COLOR_ATTRIBUTE
+    mesh.color_attributes.render_color_index = mesh.color_attributes.active_color_index
+    mesh.update()

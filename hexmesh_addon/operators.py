@@ -1,4 +1,6 @@
-"""Operators: generate (modal with a worker thread, or synchronous), cancel, inspect and export.
+"""Operators: generate (modal with a worker thread, or synchronous), cancel, finish now, inspect,
+update quality and optimise cage (after editing a cage by hand; modal or synchronous like
+generate), export.
 
 ``hexmesh.generate``: ``invoke`` (the panel button, F3) runs the core in a worker thread with a
 progress bar, status-bar text and Esc to cancel; ``execute`` (Python calls, ``--background``,
@@ -6,6 +8,8 @@ F9 redo) runs synchronously through :func:`.api.mesh_object`. Both leave the sce
 on errors and cancellation and report why (``self.report``: an ERROR raises RuntimeError in
 Python calls). Settings not given explicitly come from ``scene.hexmesh``.
 """
+
+import contextlib
 
 import bpy
 from bpy.app.handlers import persistent
@@ -34,7 +38,81 @@ def _redraw_views(context):
             area.tag_redraw()
 
 
-class HEXMESH_OT_generate(bpy.types.Operator):
+class _ModalJob:
+    """The modal half of Generate and Optimise Cage: a worker job (:mod:`.worker`) polled on a
+    timer, its stage and progress in the panel and the status bar, Esc to cancel, Finish Now
+    while it optimises; the subclass's ``_complete(context, job)`` turns a result into scene
+    data (main thread) and ``_fail`` reports."""
+
+    def _start_modal(self, context, job, name):
+        self._job = job.start()
+        _active["job"] = self._job
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(_TIMER_SECONDS, window=context.window)
+        wm.modal_handler_add(self)
+        wm.progress_begin(0, 100)
+        state = wm.hexmesh_job
+        state.running, state.progress, state.stage, state.message = True, 0.0, "starting", ""
+        state.source_name = name
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == "ESC" and event.value == "PRESS":
+            job.cancel()
+            self._show(context, "cancelling", job.snapshot()[1], "cancelling...")
+            return {"RUNNING_MODAL"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        stage, fraction, message = job.snapshot()
+        if not job.done:
+            shown = "cancelling" if job.cancel_requested else "finishing" if job.finish_requested else stage
+            self._show(context, shown, fraction, message)
+            return {"PASS_THROUGH"}
+        self._cleanup(context)
+        if job.cancelled:
+            return self._fail("cancelled; nothing was changed", "WARNING")
+        if job.error is not None:
+            if job.traceback:
+                print(job.traceback)
+            return self._fail(job.error)
+        return self._complete(context, job)
+
+    def _show(self, context, stage, fraction, message):
+        wm = context.window_manager
+        wm.progress_update(int(100 * fraction))
+        state = wm.hexmesh_job
+        state.progress, state.stage, state.message = fraction, stage, message
+        if context.workspace is not None:
+            finish = "; Finish Now in the panel keeps the best mesh so far" if self._job.can_finish else ""
+            context.workspace.status_text_set(
+                f"HexMesh: {stage} {100 * fraction:.0f}%  {message}   (Esc to cancel{finish})")
+        _redraw_views(context)
+
+    def _cleanup(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+        wm.hexmesh_job.running = False
+        wm.hexmesh_job.progress = 0.0
+        _active["job"] = None
+        _redraw_views(context)
+
+    def _fail(self, message, level="ERROR"):
+        self.report({level}, f"HexMesh: {message}")
+        return {"CANCELLED"}
+
+    def _report_warnings(self, report):
+        """Show the core's warnings (thin walls or gaps, solids without a core) in the UI."""
+        for warning in (report or {}).get("warnings", []):
+            self.report({"WARNING"}, f"HexMesh: {warning}")
+
+
+class HEXMESH_OT_generate(_ModalJob, bpy.types.Operator):
     """Mesh the active object with hexahedra into a hex cage object (<name>_hex)"""
 
     bl_idname = "hexmesh.generate"
@@ -79,15 +157,6 @@ class HEXMESH_OT_generate(bpy.types.Operator):
             return obj.hexmesh.source
         return obj
 
-    def _report_warnings(self, report):
-        """Show the core's warnings (thin walls or gaps, solids without a core) in the UI."""
-        for warning in (report or {}).get("warnings", []):
-            self.report({"WARNING"}, f"HexMesh: {warning}")
-
-    def _fail(self, message, level="ERROR"):
-        self.report({level}, f"HexMesh: {message}")
-        return {"CANCELLED"}
-
     # -- synchronous ----------------------------------------------------------------------------
     def execute(self, context):
         source = self._source(context)
@@ -130,38 +199,10 @@ class HEXMESH_OT_generate(bpy.types.Operator):
         except (HexMeshError, ValueError) as exc:
             return self._fail(str(exc))
         self._source_name = source.name
-        self._job = MeshingJob(vertices, triangles, settings, name=source.name).start()
-        _active["job"] = self._job
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(_TIMER_SECONDS, window=context.window)
-        wm.modal_handler_add(self)
-        wm.progress_begin(0, 100)
-        state = wm.hexmesh_job
-        state.running, state.progress, state.stage, state.message = True, 0.0, "starting", ""
-        state.source_name = source.name
-        return {"RUNNING_MODAL"}
+        return self._start_modal(context, MeshingJob(vertices, triangles, settings, name=source.name), source.name)
 
-    def modal(self, context, event):
-        job = self._job
-        if event.type == "ESC" and event.value == "PRESS":
-            job.cancel()
-            self._show(context, "cancelling", job.snapshot()[1], "cancelling...")
-            return {"RUNNING_MODAL"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        stage, fraction, message = job.snapshot()
-        if not job.done:
-            shown = "cancelling" if job.cancel_requested else "finishing" if job.finish_requested else stage
-            self._show(context, shown, fraction, message)
-            return {"PASS_THROUGH"}
-        self._cleanup(context)
+    def _complete(self, context, job):
         source = bpy.data.objects.get(self._source_name)
-        if job.cancelled:
-            return self._fail("cancelled; nothing was changed", "WARNING")
-        if job.error is not None:
-            if job.traceback:
-                print(job.traceback)
-            return self._fail(job.error)
         if source is None:
             return self._fail(f"the source object '{self._source_name}' was deleted while meshing")
         try:
@@ -172,30 +213,6 @@ class HEXMESH_OT_generate(bpy.types.Operator):
         self.report({"INFO"}, f"HexMesh: {cage.name}: {api.summary_line(cage.hexmesh.report())}")
         self._report_warnings(cage.hexmesh.report())
         return {"FINISHED"}
-
-    def _show(self, context, stage, fraction, message):
-        wm = context.window_manager
-        wm.progress_update(int(100 * fraction))
-        state = wm.hexmesh_job
-        state.progress, state.stage, state.message = fraction, stage, message
-        if context.workspace is not None:
-            finish = "; Finish Now in the panel keeps the best mesh so far" if self._job.can_finish else ""
-            context.workspace.status_text_set(
-                f"HexMesh: {stage} {100 * fraction:.0f}%  {message}   (Esc to cancel{finish})")
-        _redraw_views(context)
-
-    def _cleanup(self, context):
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
-        wm.hexmesh_job.running = False
-        wm.hexmesh_job.progress = 0.0
-        _active["job"] = None
-        _redraw_views(context)
 
 
 class HEXMESH_OT_cancel(bpy.types.Operator):
@@ -303,6 +320,115 @@ class HEXMESH_OT_select_hexes(_CageOperator, bpy.types.Operator):
             context.tool_settings.mesh_select_mode = (False, False, True)
 
 
+@contextlib.contextmanager
+def _object_mode(context, cage):
+    """Object Mode for the block when ``cage`` is being edited (its mesh is only written there),
+    Edit Mode again afterwards."""
+    editing = cage.mode == "EDIT" and context.object is cage and bpy.ops.object.mode_set.poll()
+    if editing:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    try:
+        yield
+    finally:
+        if editing and bpy.ops.object.mode_set.poll():
+            bpy.ops.object.mode_set(mode="EDIT")
+
+
+#: the scene settings the cage optimisation uses (the density ones do not apply)
+_REOPTIMIZE_SETTINGS = ("quality_target", "time_budget", "max_deviation", "seed")
+
+
+class HEXMESH_OT_update_quality(_CageOperator, bpy.types.Operator):
+    """Measure the hex cage again after moving its nodes by hand: quality attributes, colours and report"""
+
+    bl_idname = "hexmesh.update_quality"
+    bl_label = "Update Quality"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        cage = _active_cage(context)
+        try:
+            with _object_mode(context, cage):
+                report = api.update_cage_quality(cage)
+        except (HexMeshError, ValueError) as exc:
+            self.report({"ERROR"}, f"HexMesh: {exc}")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"HexMesh: {cage.name}: min SJ {report['min_sj']:.3f}, "
+                              f"{report['n_sj_below_0']} inverted of {report['n_hexes']} hexes")
+        return {"FINISHED"}
+
+
+class HEXMESH_OT_reoptimize(_ModalJob, _CageOperator, bpy.types.Operator):
+    """Optimise the nodes of the hex cage again (after editing it by hand): boundary nodes back on the source's surface, connectivity unchanged"""
+
+    bl_idname = "hexmesh.reoptimize"
+    bl_label = "Optimise Cage"
+    bl_options = {"REGISTER", "UNDO"}
+
+    selected_only: BoolProperty(
+        name="Selected Only",
+        description="Move only the nodes of the hexes with a selected face, and of one ring of hexes around them",
+        default=False,
+    )
+
+    @classmethod
+    def poll(cls, context):
+        if active_job() is not None:
+            cls.poll_message_set("A hex mesh job is already running")
+            return False
+        return super().poll(context)
+
+    def _options(self, context):
+        scene_settings = settings_kwargs(context.scene.hexmesh)
+        return dict({name: scene_settings[name] for name in _REOPTIMIZE_SETTINGS}, selected_only=self.selected_only)
+
+    def execute(self, context):
+        cage = _active_cage(context)
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        try:
+            with _object_mode(context, cage):
+                cage, report = api.reoptimize_cage(
+                    cage, depsgraph=context.evaluated_depsgraph_get(),
+                    progress=lambda _stage, fraction, _msg: wm.progress_update(int(100 * fraction)),
+                    **self._options(context))
+        except CancelledError as exc:
+            return self._fail(str(exc), "WARNING")
+        except (HexMeshError, ValueError) as exc:
+            return self._fail(str(exc))
+        finally:
+            wm.progress_end()
+        self._done(cage, report)
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        cage = _active_cage(context)
+        try:
+            job = api.reoptimize_job(cage, depsgraph=context.evaluated_depsgraph_get(), **self._options(context))
+        except (HexMeshError, ValueError) as exc:
+            return self._fail(str(exc))
+        self._cage_name = cage.name
+        return self._start_modal(context, job, cage.name)
+
+    def _complete(self, context, job):
+        cage = bpy.data.objects.get(self._cage_name)
+        if cage is None:
+            return self._fail(f"the cage '{self._cage_name}' was deleted while it was optimised")
+        try:
+            with _object_mode(context, cage):
+                report = api.finish_reoptimize(cage, job)
+        except (HexMeshError, ValueError) as exc:
+            return self._fail(str(exc))
+        self._done(cage, report)
+        return {"FINISHED"}
+
+    def _done(self, cage, report):
+        before = report["reoptimize"]["min_sj_before"]
+        self.report({"INFO"}, f"HexMesh: {cage.name}: min SJ {before:.3f} -> {report['min_sj']:.3f}, "
+                              f"{report['reoptimize']['n_moved']} nodes moved")
+        self._report_warnings(report)
+
+
 class HEXMESH_OT_show_quality(bpy.types.Operator):
     """Colour the viewport by hex quality (Solid mode, colour type Attribute)"""
 
@@ -372,6 +498,8 @@ classes = (
     HEXMESH_OT_add_inspector,
     HEXMESH_OT_add_cut_plane,
     HEXMESH_OT_select_hexes,
+    HEXMESH_OT_update_quality,
+    HEXMESH_OT_reoptimize,
     HEXMESH_OT_show_quality,
     HEXMESH_OT_export,
 )

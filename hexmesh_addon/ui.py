@@ -87,6 +87,12 @@ class VIEW3D_PT_hexmesh_result(_HexMeshPanel, bpy.types.Panel):
         col.label(text=f"Run time: {float(report.get('seconds_total') or 0.0):.1f} s   stage: {report.get('stage', '?')}")
         if (report.get("final") or {}).get("finished_early"):
             col.label(text="Finished early on request: the best mesh at that point", icon="INFO")
+        again = report.get("reoptimize")
+        if again:
+            col.label(text=f"Optimised again: min SJ {_fmt(again.get('min_sj_before'))} -> {_fmt(report.get('min_sj'))}, "
+                           f"{int(again.get('n_moved') or 0):,} nodes moved", icon="INFO")
+        if report.get("edited"):
+            col.label(text="Measured again after editing by hand", icon="INFO")
         counts = report.get("sj_histogram") or []
         if counts:
             header, body = layout.panel("hexmesh_histogram", default_closed=False)
@@ -99,6 +105,10 @@ class VIEW3D_PT_hexmesh_result(_HexMeshPanel, bpy.types.Panel):
                     split = row.split(factor=0.25, align=True)
                     split.label(text=label)
                     split.progress(factor=count / top, text=f"{count:,}")
+        row = layout.row(align=True)
+        row.operator("hexmesh.update_quality", icon="FILE_REFRESH")
+        row.operator("hexmesh.reoptimize", icon="MOD_SMOOTH", text="Optimise Cage").selected_only = False
+        row.operator("hexmesh.reoptimize", icon="RESTRICT_SELECT_OFF", text="Selected").selected_only = True
         row = layout.row(align=True)
         row.operator("hexmesh.show_quality", icon="COLOR")
         row.operator("hexmesh.export", icon="EXPORT", text="Export")

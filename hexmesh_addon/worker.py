@@ -63,13 +63,13 @@ def cancel_all():
 class _Progress:
     """Maps (stage, fraction) from the core onto one monotone overall fraction."""
 
-    def __init__(self):
+    def __init__(self, weights=_STAGE_WEIGHTS):
         # spans in unnormalised weight units: the last stage ends exactly at ``total`` (the
         # same additions in the same order), so its fraction 1.0 maps to exactly 1.0
-        self.total = sum(w for _, w in _STAGE_WEIGHTS)
+        self.total = sum(w for _, w in weights)
         start = 0.0
         self.span = {}
-        for name, weight in _STAGE_WEIGHTS:
+        for name, weight in weights:
             self.span[name] = (start, weight)
             start += weight
         self.overall = 0.0
@@ -93,6 +93,9 @@ class MeshingJob:
     (true: :meth:`finish`).
     """
 
+    #: the progress bar's share per stage of this kind of job
+    STAGE_WEIGHTS = _STAGE_WEIGHTS
+
     def __init__(self, vertices, triangles, settings, name=None, progress=None, cancel=None, finish=None):
         self.vertices = vertices
         self.triangles = triangles
@@ -107,7 +110,7 @@ class MeshingJob:
         self._cancel = threading.Event()
         self._finish = threading.Event()
         self._lock = threading.Lock()
-        self._progress = _Progress()
+        self._progress = _Progress(self.STAGE_WEIGHTS)
         self._stage = "waiting"
         self._message = ""
         self._thread = None
@@ -173,23 +176,27 @@ class MeshingJob:
             self._cancel.set()
         return self._cancel.is_set()
 
-    def run(self):
-        """Run synchronously in the calling thread (no bpy access); returns self."""
+    def _compute(self):
+        """``(result, arrays)``: the core's result and the cage arrays made from it."""
         from ..core.pipeline import generate
         from ..core.surface import Surface
         from .analysis import cage_arrays
 
+        surface = Surface.from_arrays(self.vertices, self.triangles, name=self.name)
+        result = generate(surface, self.settings, progress=self._report, cancel=self._check_cancel,
+                          finish=self._check_finish)
+        self._report("cage", 0.0, "preparing the cage")
+        if self._check_cancel():
+            raise CancelledError("cancelled while preparing the cage")
+        arrays = cage_arrays(result.points, result.hexes, result.cell_data, sj=result.cell_data.get("scaled_jacobian"))
+        self._report("cage", 1.0, "done")
+        return result, arrays
+
+    def run(self):
+        """Run synchronously in the calling thread (no bpy access); returns self."""
         t0 = time.perf_counter()
         try:
-            surface = Surface.from_arrays(self.vertices, self.triangles, name=self.name)
-            result = generate(surface, self.settings, progress=self._report, cancel=self._check_cancel,
-                              finish=self._check_finish)
-            self._report("cage", 0.0, "preparing the cage")
-            if self._check_cancel():
-                raise CancelledError("cancelled while preparing the cage")
-            arrays = cage_arrays(result.points, result.hexes, result.cell_data, sj=result.cell_data.get("scaled_jacobian"))
-            self._report("cage", 1.0, "done")
-            self.result, self.arrays = result, arrays
+            self.result, self.arrays = self._compute()
         except CancelledError:
             self.cancelled = True
         except (HexMeshError, ValueError) as exc:
@@ -213,3 +220,61 @@ class MeshingJob:
         self._thread = threading.Thread(target=self.run, name="hexmesh-job", daemon=True)
         self._thread.start()
         return self
+
+
+#: the progress bar's share per stage of :class:`ReoptimizeJob` (:func:`core.reoptimize`'s stages)
+_REOPTIMIZE_WEIGHTS = (
+    ("check", 0.03),
+    ("distance_index", 0.03),
+    ("project", 0.02),
+    ("untangle", 0.06),
+    ("optimise", 0.76),
+    ("deviation", 0.04),
+    ("report", 0.02),
+    ("cage", 0.04),
+)
+
+
+class ReoptimizeJob(MeshingJob):
+    """Optimise the nodes of a cage again (:func:`core.reoptimize`) on numpy data only.
+
+    ``points`` (V, 3) float64 / ``hexes`` (H, 8) the cage in world space (VTK order, positively
+    oriented), ``vertices`` / ``triangles`` its source surface in world space, ``movable`` (V,)
+    bool or None, ``to_local`` (4, 4) or None: the inverse of the cage object's transform, for
+    the local node positions written back. Afterwards ``result`` is the core's result (world
+    space) and ``arrays`` a dict: ``local_points`` (V, 3), ``edge_ratio`` and ``hex_centers``
+    (local), per hex. Cancel and finish as for :class:`MeshingJob`.
+    """
+
+    STAGE_WEIGHTS = _REOPTIMIZE_WEIGHTS
+
+    def __init__(self, points, hexes, vertices, triangles, settings, movable=None, to_local=None, name=None,
+                 progress=None, cancel=None, finish=None):
+        super().__init__(vertices, triangles, settings, name=name, progress=progress, cancel=cancel, finish=finish)
+        self.points = points
+        self.hexes = hexes
+        self.movable = movable
+        self.to_local = to_local
+
+    def _compute(self):
+        import numpy as np
+
+        from ..core.existing_mesh import reoptimize
+        from ..core.quality import edge_ratio
+        from ..core.surface import Surface
+        from .analysis import hex_centers
+
+        surface = Surface.from_arrays(self.vertices, self.triangles, name=self.name)
+        result = reoptimize(self.points, self.hexes, surface, self.settings, movable=self.movable,
+                            progress=self._report, cancel=self._check_cancel, finish=self._check_finish)
+        self._report("cage", 0.0, "preparing the cage")
+        if self._check_cancel():
+            raise CancelledError("cancelled while preparing the cage")
+        local = result.points
+        if self.to_local is not None:
+            m = np.asarray(self.to_local, dtype=np.float64)
+            local = result.points @ m[:3, :3].T + m[:3, 3]
+        arrays = {"local_points": local, "edge_ratio": edge_ratio(result.points, result.hexes),
+                  "hex_centers": hex_centers(local, result.hexes)}
+        self._report("cage", 1.0, "done")
+        return result, arrays

@@ -184,7 +184,7 @@ def compare_cage_with_core(cage, result):
     expect_arrays(points, result.points, "decoded float64 points (bit-exact)")
     sj = attribute(mesh, "scaled_jacobian")
     expect_arrays(sj, np.repeat(result.cell_data["scaled_jacobian"].astype(np.float32), 6), "FACE scaled_jacobian")
-    expect_arrays(cell_data["scaled_jacobian"], result.cell_data["scaled_jacobian"].astype(np.float32), "per-hex SJ")
+    expect_arrays(cell_data["scaled_jacobian"], result.cell_data["scaled_jacobian"], "per-hex SJ (measured, float64)")
     er = mod("core.quality").edge_ratio(result.points, result.hexes).astype(np.float32)
     expect_arrays(attribute(mesh, "edge_ratio"), np.repeat(er, 6), "FACE edge_ratio")
     expect_arrays(attribute(mesh, "hex_index"), np.repeat(np.arange(n_hex), 6), "hex_index")
@@ -622,6 +622,187 @@ def export_exact():
         points, hexes = (data[0], data[1]) if isinstance(data, tuple) else (data.points, data.hexes)
         expect_arrays(hexes, core.hexes, f"{name} hexes")
         expect_arrays(points, core.points, f"{name} points")
+
+
+def _shaken_cage(resolution=10):
+    """A final-stage cage of the blob sample (source object 'Blob') and the cage object."""
+    reset()
+    v, t = mod("core.samples").blob()
+    mesh = bpy.data.meshes.new("Blob")
+    mesh.from_pydata(v.tolist(), [], t.tolist())
+    src = bpy.data.objects.new("Blob", mesh)
+    bpy.context.collection.objects.link(src)
+    bpy.context.view_layer.objects.active = src
+    expect_equal(bpy.ops.hexmesh.generate(resolution=resolution, time_budget=4.0), {"FINISHED"}, "generate")
+    return src, bpy.data.objects["Blob_hex"]
+
+
+def _move_nodes(cage, seed=3, scale=0.015, nodes=None):
+    """Move cage nodes as a user would (float32 positions only); returns the new positions."""
+    transfer = mod("hexmesh_addon.transfer")
+    co = transfer.positions(cage.data).astype(np.float64)
+    rng = np.random.default_rng(seed)
+    step = rng.normal(scale=scale * np.linalg.norm(co.max(0) - co.min(0)), size=co.shape)
+    if nodes is not None:
+        step[~nodes] = 0.0
+    moved = (co + step).astype(np.float32)
+    cage.data.attributes["position"].data.foreach_set("vector", moved.ravel())
+    cage.data.update()
+    return moved.astype(np.float64)
+
+
+@check
+def edited_cage_is_measured_again():
+    """Nodes moved by hand: read_cage / export carry the quality of the moved nodes (never the
+    stored, stale one), Update Quality rewrites the attributes and the report (also from Edit
+    Mode), a mirroring transform exports positively oriented hexes."""
+    src, cage = _shaken_cage()
+    api = mod("hexmesh_addon.api")
+    quality = mod("core.quality")
+    old_report = cage.hexmesh.report()
+    moved = _move_nodes(cage)
+    _, hexes, cell_data = api.read_cage(cage)
+    sj = quality.scaled_jacobian(moved, hexes)
+    expect(sj.min() < 0 < old_report["min_sj"], f"the shake should invert hexes: {sj.min()}")
+    expect_arrays(cell_data["scaled_jacobian"], sj, "read_cage SJ of the moved nodes")
+    expect_arrays(cell_data["edge_ratio"], quality.edge_ratio(moved, hexes), "read_cage edge ratio")
+    stale = attribute(cage.data, "scaled_jacobian")
+    expect(stale.min() > 0, "the stored attribute is stale until Update Quality")
+    path = str(TMP / "edited.vtu")
+    expect_equal(bpy.ops.hexmesh.export(filepath=path), {"FINISHED"}, "export of the edited cage")
+    p2, h2, cd2 = mod("core.exchange.hexmesh_formats").read_hex_mesh(path)
+    expect_arrays(p2, moved, "exported moved nodes")
+    expect(np.allclose(cd2["scaled_jacobian"], sj), "the exported SJ is the moved mesh's")
+
+    bpy.context.view_layer.objects.active = cage
+    expect_equal(bpy.ops.hexmesh.update_quality(), {"FINISHED"}, "update_quality")
+    face_hex = attribute(cage.data, "hex_index")
+    expect_arrays(attribute(cage.data, "scaled_jacobian"), sj.astype(np.float32)[face_hex], "FACE SJ updated")
+    expect_arrays(attribute(cage.data, "edge_ratio"),
+                  quality.edge_ratio(moved, hexes).astype(np.float32)[face_hex], "FACE edge ratio updated")
+    analysis = mod("hexmesh_addon.analysis")
+    expect_arrays(attribute(cage.data, "scaled_jacobian_min"), analysis.point_min(hexes, sj, len(moved)),
+                  "POINT SJ min updated")
+    expect_arrays(attribute(cage.data, "hex_center"),
+                  analysis.hex_centers(moved, hexes).astype(np.float32)[face_hex], "hex centres updated")
+    colors = attribute(cage.data, "quality_color")
+    expect_equal(colors.shape[0], 24 * len(hexes), "a colour per corner")
+    report = cage.hexmesh.report()
+    expect(report["edited"] is True and report["min_sj"] == float(sj.min()), f"report min SJ {report['min_sj']}")
+    expect_equal(report["n_sj_below_0"], int(np.count_nonzero(sj < 0)), "report inverted count")
+    expect_equal(sum(report["sj_histogram"]), len(hexes), "histogram total")
+    expect(report["final"]["deviation"]["max"] > old_report["final"]["deviation"]["max"],
+           "the deviation is measured again")
+    expect_equal(report["settings"], old_report["settings"], "the rest of the report kept")
+
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="SELECT")
+    bpy.ops.transform.translate(value=(0.0, 0.0, 0.25))
+    expect_equal(bpy.ops.hexmesh.update_quality(), {"FINISHED"}, "update_quality in Edit Mode")
+    expect_equal(bpy.context.mode, "EDIT_MESH", "back in Edit Mode")
+    bpy.ops.object.mode_set(mode="OBJECT")
+    centres = attribute(cage.data, "hex_center")
+    expect(abs(float(centres[:, 2].mean()) - float(analysis.hex_centers(moved, hexes)[:, 2].mean()) - 0.25) < 1e-4,
+           "Update Quality in Edit Mode saw the Edit Mode move")
+
+    cage.scale = (-1.0, 1.0, 1.0)
+    bpy.context.view_layer.update()
+    points, hexes_m, cell_data = api.read_cage(cage)
+    expect(np.count_nonzero(cell_data["scaled_jacobian"] > 0) == np.count_nonzero(sj > 0),
+           "a mirrored cage reads positively oriented hexes")
+    expect_arrays(hexes_m, hexes[:, [4, 5, 6, 7, 0, 1, 2, 3]], "mirrored node order")
+
+
+@check
+def optimise_cage_after_editing():
+    """Optimise Cage: the moved cage becomes valid again with its boundary on the source's
+    surface and its connectivity unchanged; Selected Only moves only the selected hexes' nodes
+    and one ring; errors and cancelling leave the cage as it was; the threaded job works."""
+    src, cage = _shaken_cage()
+    api = mod("hexmesh_addon.api")
+    quality = mod("core.quality")
+    topology = mod("core.topology")
+    _, hexes0, _ = api.read_cage(cage)
+    moved = _move_nodes(cage)
+    bpy.context.view_layer.objects.active = cage
+    expect_equal(bpy.ops.hexmesh.reoptimize(), {"FINISHED"}, "reoptimize")
+    points, hexes, cell_data = api.read_cage(cage)
+    expect_arrays(hexes, hexes0, "connectivity unchanged")
+    sj = quality.scaled_jacobian(points, hexes)
+    expect(sj.min() > 0.3, f"optimised cage min SJ {sj.min()}")
+    face_hex = attribute(cage.data, "hex_index")
+    expect_arrays(attribute(cage.data, "scaled_jacobian"), sj.astype(np.float32)[face_hex], "attributes rewritten")
+    report = cage.hexmesh.report()
+    expect(report["reoptimize"]["min_sj_before"] < 0 and report["min_sj"] == float(sj.min()), "report")
+    expect(report["edited"] is False and report["reoptimize"]["n_moved"] > 0, "report flags")
+    vertices, triangles = independent_world_triangles(src)
+    distance = mod("core.distance").TriangleSurfaceDistance(vertices, triangles)
+    boundary = np.unique(topology.boundary_quads(hexes)[0])
+    expect(distance.closest_points(points[boundary])[0].max() < 1e-6, "boundary nodes back on the surface")
+    expect(not np.array_equal(points, moved), "nodes moved")
+    log = []
+    holder = type("PanelSelf", (), {})()
+    holder.layout = RecordingLayout(log)
+    bpy.types.VIEW3D_PT_hexmesh_result.draw(holder, bpy.context)
+    labels = [c[2].get("text", "") for c in log if c[0] == "label"]
+    expect(any(t.startswith("Optimised again: min SJ -") for t in labels), f"no optimised-again line: {labels}")
+    ops = [c[1][0] for c in log if c[0] == "operator"]
+    expect("hexmesh.update_quality" in ops and ops.count("hexmesh.reoptimize") == 2, f"panel buttons {ops}")
+
+    # Selected Only: the nodes of the selected hexes and one ring move, nothing else
+    for polygon in cage.data.polygons:
+        polygon.select = False
+    picked = np.flatnonzero(face_hex < 5)
+    for k in picked:
+        cage.data.polygons[int(k)].select = True
+    nodes = api.selected_nodes(cage)
+    expect_arrays(nodes, topology.grown_by_hex_rings(np.isin(np.arange(len(points)), hexes[:5].ravel()), hexes, 1),
+                  "selected nodes")
+    _move_nodes(cage, seed=9, scale=0.005, nodes=nodes)
+    before, _, _ = api.read_cage(cage)  # the exact doubles where not moved
+    expect_equal(bpy.ops.hexmesh.reoptimize(selected_only=True), {"FINISHED"}, "reoptimize selected")
+    after, _, _ = api.read_cage(cage)
+    expect_arrays(after[~nodes], before[~nodes], "unselected nodes stay")
+
+    def unchanged(fn, fragments, what):
+        snap = object_snapshot(cage)
+        text = expect_raises(fn, fragments, what)
+        expect_equal(object_snapshot(cage), snap, f"{what}: cage changed")
+        return text
+
+    for polygon in cage.data.polygons:
+        polygon.select = False
+    unchanged(lambda: bpy.ops.hexmesh.reoptimize(selected_only=True), ["no face", "is selected"], "nothing selected")
+    CancelledError = mod("core.errors").CancelledError
+    snap = object_snapshot(cage)
+    try:
+        api.reoptimize_cage(cage, cancel=lambda: True)
+    except CancelledError:
+        pass
+    else:
+        raise CheckFailed("cancel ignored")
+    expect_equal(object_snapshot(cage), snap, "cancelled: cage changed")
+
+    job = api.reoptimize_job(cage, time_budget=2.0).start()  # the modal operator's thread
+    expect(job.wait(120) and job.result is not None, f"threaded job: {job.error}")
+    api.finish_reoptimize(cage, job)
+    expect(cage.hexmesh.report()["reoptimize"]["optimisation"]["seconds"] <= 2.5, "budget of the threaded job")
+
+    src_mesh = src.data
+    src_mesh.polygons[0].select = True
+    bpy.context.view_layer.objects.active = src
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="DESELECT")
+    bpy.ops.object.mode_set(mode="OBJECT")
+    src_mesh.polygons[0].select = True
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.delete(type="FACE")
+    bpy.ops.object.mode_set(mode="OBJECT")
+    bpy.context.view_layer.objects.active = cage
+    unchanged(lambda: bpy.ops.hexmesh.reoptimize(), ["open"], "open source surface")
+    bpy.data.objects.remove(src)
+    bpy.context.view_layer.objects.active = cage
+    unchanged(lambda: bpy.ops.hexmesh.reoptimize(), ["no source object"], "no source")
 
 
 def _lsdyna_counts(path):
