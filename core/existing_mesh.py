@@ -7,7 +7,9 @@ its nodes, never its connectivity: the boundary nodes go back to their closest s
 final stage (:mod:`.optimize`: Jacobian-controlled sweeps and the max-min polish) raises the min
 scaled Jacobian within ``settings.time_budget`` work seconds, stopping at
 ``settings.quality_target``. ``movable`` limits the moves to part of the mesh (e.g. the hexes a
-user selected): every other node stays exactly where it is.
+user selected): every other node stays exactly where it is, and the optimiser works on the
+hexes with a movable node alone (their minimum is what it raises and stops at; the rest of the
+mesh cannot change), so a local fix of a big mesh costs what its part costs.
 
 Conventions: points in input units, hexes in VTK_HEXAHEDRON order (positive orientation: a
 hex whose corners are all inverted is reported, not reordered), the boundary = the quads of
@@ -82,7 +84,18 @@ def _movable_mask(movable, n):
     m = np.asarray(movable)
     if m.shape != (n,) or m.dtype != bool:
         raise ValueError(f"movable must be a ({n},) bool array, got {m.shape} {m.dtype}")
+    if not m.any():
+        raise ValueError("movable selects no node: nothing could move")
     return m.copy()
+
+
+def _movable_part(hexes, movable):
+    """``(nodes (n,) int, part (h, 8) int)``: the hexes with a movable node, renumbered over
+    their nodes ``nodes`` (sorted). A movable node's hexes are all in it, so the part's cut
+    faces have only fixed nodes and optimising it alone is optimising the whole mesh."""
+    touched = hexes[movable[hexes].any(axis=1)]
+    nodes = np.unique(touched)
+    return nodes, np.searchsorted(nodes, touched)
 
 
 def reoptimize(points, hexes, surface, settings: Settings | None = None, movable=None, progress=None,
@@ -103,7 +116,8 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
     hexes, the new points, ``cell_data["scaled_jacobian"]`` and a report: ``n_vertices``,
     ``n_hexes``, the quality summary (:func:`core.quality.quality_summary`), ``seconds_total``,
     ``peak_rss_mb``, ``settings``, ``warnings`` and ``reoptimize``: ``min_sj_before`` (the mesh
-    as given), ``n_inverted_before``, ``n_boundary_nodes``, ``n_movable``, ``n_moved``,
+    as given), ``n_inverted_before``, ``n_boundary_nodes``, ``n_movable``,
+    ``n_hexes_optimised`` (those with a movable node: the optimiser's mesh), ``n_moved``,
     ``max_move`` (input units), ``max_surface_projection`` (how far a movable boundary node
     was from the surface), ``untangle``, ``optimisation`` (:func:`.optimize.optimize_mesh`'s
     report), ``rescue`` (:mod:`.rescue`, None when nothing stayed inverted) and ``deviation``
@@ -153,14 +167,21 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
         _, cp, tri, _ = dist.closest_points(q)
         return cp, tri_normals[tri]
 
+    # the hexes that can change, alone: the optimiser's minimum, progress and target are theirs
+    nodes, part = _movable_part(hexes, movable)
+    q = p[nodes]
     step("untangle", 0.0, "untangling inverted hexes")
-    p, untangle_report = untangle_rounds(p, hexes, on_surface, closest_with_normal, fixed=fixed, cancel=cancel)
+    q, untangle_report = untangle_rounds(q, part, on_surface[nodes], closest_with_normal, fixed=fixed[nodes],
+                                         cancel=cancel)
     options = OptimizeOptions(target_sj=max(settings.quality_target, AIM_SJ_FLOOR), stop_sj=settings.quality_target,
                               time_budget=settings.time_budget, seed=settings.seed)
     step("optimise", 0.0, "optimising")
-    p, opt_report = optimize_mesh(p, hexes, on_surface, lambda q: dist.closest_points(q)[1], options, fixed=fixed,
-                                  progress=lambda f, m: step("optimise", f, m), cancel=cancel, finish=finish)
-    p, rescue = untangle_off_surface(p, hexes, on_surface, lambda q: dist.closest_points(q)[1], fixed=fixed)
+    q, opt_report = optimize_mesh(q, part, on_surface[nodes], lambda x: dist.closest_points(x)[1], options,
+                                  fixed=fixed[nodes], progress=lambda f, m: step("optimise", f, m), cancel=cancel,
+                                  finish=finish)
+    q, rescue = untangle_off_surface(q, part, on_surface[nodes], lambda x: dist.closest_points(x)[1],
+                                     fixed=fixed[nodes])
+    p[nodes] = q
 
     step("deviation", 0.0, "distance between the boundary and the surface")
     _, both, _ = two_sided_distances(p, hexes, surface.vertices, surface.triangles, dist)
@@ -184,6 +205,7 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
         "n_inverted_before": int(np.count_nonzero(sj_before <= 0)),
         "n_boundary_nodes": int(np.count_nonzero(on_surface)),
         "n_movable": int(np.count_nonzero(movable)),
+        "n_hexes_optimised": int(part.shape[0]),
         "n_moved": int(np.count_nonzero(moved > 0)),
         "max_move": float(moved.max()),
         "max_surface_projection": projection,

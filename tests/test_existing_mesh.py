@@ -71,6 +71,35 @@ def test_nodes_that_may_not_move_stay_bit_for_bit(blob):
     assert scaled_jacobian(out.points, result.hexes)[free].min() > scaled_jacobian(shaken, result.hexes)[free].min()
 
 
+def test_a_movable_part_is_optimised_on_its_own_minimum(blob):
+    # the rest of the mesh stays below the target: the part still reaches it and stops there
+    surface, result = blob
+    sj0 = result.cell_data["scaled_jacobian"]
+    worst = int(np.argmin(sj0))
+    far = np.linalg.norm(result.points - result.points[result.hexes[worst]].mean(axis=0), axis=1)
+    picked = np.zeros(len(far), bool)
+    picked[result.hexes[np.argsort(far[result.hexes].min(axis=1))[-10:]].ravel()] = True  # 10 hexes far away
+    from core.topology import grown_by_hex_rings
+
+    movable = grown_by_hex_rings(picked, result.hexes, 1)
+    shaken = result.points.copy()
+    shaken[picked] = _noisy(result, scale=0.01, seed=2)[picked]
+    corner, opposite = result.hexes[worst, 0], result.hexes[worst, 6]  # the worst hex, made worse: fixed
+    shaken[corner] += 0.3 * (shaken[opposite] - shaken[corner])
+    part = movable[result.hexes].any(axis=1)
+    sj_rest = scaled_jacobian(shaken, result.hexes)[~part]
+    target = 0.6  # below what the part had, above the rest's minimum
+    assert 0 < sj_rest.min() < target < sj0[part].min() and not movable[corner]
+    out = core.reoptimize(shaken, result.hexes, surface, Settings(quality_target=target), movable=movable)
+    opt = out.report["reoptimize"]["optimisation"]
+    assert opt["stop_reason"] == "target reached" and opt["min_sj_after"] >= target
+    assert out.report["reoptimize"]["n_hexes_optimised"] == int(part.sum()) < len(part) // 4
+    assert scaled_jacobian(out.points, result.hexes)[part].min() >= target
+    assert out.report["min_sj"] == sj_rest.min()
+    with pytest.raises(ValueError, match="selects no node"):
+        core.reoptimize(shaken, result.hexes, surface, movable=np.zeros(len(shaken), bool))
+
+
 def test_a_mesh_at_its_quality_target_is_left_as_it_is(blob):
     surface, result = blob
     out = core.reoptimize(result.points, result.hexes, surface, Settings(quality_target=0.3))
