@@ -203,3 +203,32 @@ def test_the_optimize_command_writes_the_mesh_with_its_cell_data(blob, tmp_path,
     assert "exists" in capsys.readouterr().err
     assert main(["optimize", str(mesh_path), "--surface", str(tmp_path / "none.raw"), "-o", str(tmp_path / "x.vtu")]) == 1
     assert "not found" in capsys.readouterr().err
+
+
+def test_another_meshers_hex_mesh_of_a_sphere_gets_better():
+    # gmsh 4.15 (a test requirement): tetrahedra split into hexes, the unit sphere at size 0.3
+    import gmsh
+
+    gmsh.initialize()
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.occ.addSphere(0, 0, 0, 1.0)
+        gmsh.model.occ.synchronize()
+        gmsh.option.setNumber("Mesh.MeshSizeMax", 0.3)
+        gmsh.option.setNumber("Mesh.SubdivisionAlgorithm", 2)  # all hexes
+        gmsh.model.mesh.generate(3)
+        tags, coords, _ = gmsh.model.mesh.getNodes()
+        types, _, element_nodes = gmsh.model.mesh.getElements(3)
+    finally:
+        gmsh.finalize()
+    assert list(types) == [5]  # gmsh's hex node order is VTK's
+    order = np.argsort(tags)
+    hexes = order[np.searchsorted(tags[order], element_nodes[0])].reshape(-1, 8)
+    used = np.unique(hexes)
+    points, hexes = coords.reshape(-1, 3)[used], np.searchsorted(used, hexes)
+    before = scaled_jacobian(points, hexes)
+    surface = Surface.from_arrays(*samples.icosphere(1.0, 5))
+    out = core.reoptimize(points, hexes, surface, Settings(time_budget=8))
+    after = scaled_jacobian(out.points, out.hexes)
+    assert before.min() < 0.25 and after.min() > before.min() + 0.15 and after.mean() > before.mean()
+    assert out.report["reoptimize"]["deviation"]["max_rel"] < 0.01
