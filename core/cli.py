@@ -84,12 +84,13 @@ def add_mesh_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
 
 def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add the options of the ``optimize`` command: ``mesh`` (a hex mesh: .vtk, .vtu or .mesh),
-    ``--surface`` and ``-o/--output`` (required), ``--report``, ``--quality-target``,
+    ``-o/--output`` (required), ``--surface`` (default: the mesh's own boundary), ``--report``, ``--quality-target``,
     ``--time-budget``, ``--max-deviation``, ``--seed``, ``--finish-after``, the format options,
     ``--force`` and ``-q/--quiet``."""
     m = parser
     m.add_argument("mesh", help="hex mesh file to optimise: .vtk, .vtu or .mesh (medit)")
-    m.add_argument("--surface", required=True, help="the closed surface it fills: .raw, .stl, .obj, .off or .ply")
+    m.add_argument("--surface", help="the closed surface it fills: .raw, .stl, .obj, .off or .ply (default: the "
+                   "mesh's own boundary, whose shape the boundary nodes then keep)")
     m.add_argument("-o", "--output", required=True, help="hex mesh file (the formats of the mesh command)")
     m.add_argument("--element-type", choices=("C3D8", "C3D8R", "C3D8I"), help="Abaqus element type (default C3D8)")
     m.add_argument("--msh-version", choices=("4.1", "2.2"), help="Gmsh file version (default 4.1)")
@@ -316,7 +317,7 @@ def optimize_file(args, out=None, err=None, finish_on_interrupt=False) -> dict:
         raise HexMeshError(f"report {args.report} exists; pass --force to overwrite it")
     t0 = time.perf_counter()
     points, hexes, cell_data = read_hex_mesh(args.mesh)
-    surface = read_surface(args.surface)
+    surface = read_surface(args.surface) if args.surface else None
 
     def progress(stage, fraction, message):
         finish.stage(stage)
@@ -327,8 +328,8 @@ def optimize_file(args, out=None, err=None, finish_on_interrupt=False) -> dict:
         result = reoptimize(points, hexes, surface, settings, progress=progress, finish=finish.requested)
     result.cell_data = dict({k: v for k, v in cell_data.items() if len(v) == len(hexes)}, **result.cell_data)
     write_hex(args.output, ext, result, args)
-    report = dict(result.report, input=os.path.abspath(args.mesh), surface=os.path.abspath(args.surface),
-                  output=os.path.abspath(args.output))
+    report = dict(result.report, input=os.path.abspath(args.mesh),
+                  surface=os.path.abspath(args.surface) if args.surface else None, output=os.path.abspath(args.output))
     if args.report:
         write_report(args.report, report)
     for warning in result.report.get("warnings", []):

@@ -78,6 +78,20 @@ def validated_mesh(points, hexes):
     return p, h
 
 
+def boundary_surface(points, hexes):
+    """The hex mesh's own boundary as a closed triangle :class:`~.surface.Surface` (input
+    units): every boundary quad (outward, :func:`core.topology.boundary_quads`) split along its
+    diagonal 0-2, over the boundary nodes only. The surface a mesh without one keeps its
+    boundary on: the boundary nodes then slide on the shape they have."""
+    from .surface import Surface
+
+    quads, _ = boundary_quads(hexes)
+    nodes = np.unique(quads)
+    local = np.searchsorted(nodes, quads)
+    triangles = np.concatenate([local[:, [0, 1, 2]], local[:, [0, 2, 3]]])
+    return Surface.from_arrays(np.asarray(points, dtype=np.float64)[nodes], triangles, name="the hex mesh's boundary")
+
+
 def _movable_mask(movable, n):
     if movable is None:
         return np.ones(n, dtype=bool)
@@ -102,7 +116,8 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
                cancel=None, finish=None) -> HexMeshResult:
     """Move the nodes of the hex mesh ``points`` (V, 3) / ``hexes`` (H, 8) (input units, VTK
     order) to raise its min scaled Jacobian, its boundary nodes on ``surface`` (a
-    :class:`~.surface.Surface`, repaired and checked as by :func:`core.generate`).
+    :class:`~.surface.Surface`, repaired and checked as by :func:`core.generate`; None: the
+    mesh's own boundary, :func:`boundary_surface`, for a mesh whose surface is not at hand).
 
     ``settings``: ``quality_target`` (stop there), ``time_budget`` (work seconds), ``seed``,
     ``max_deviation`` (the bound the report compares with) of :class:`~.settings.Settings`;
@@ -119,7 +134,7 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
     as given), ``n_inverted_before``, ``n_boundary_nodes``, ``n_movable``,
     ``n_hexes_optimised`` (those with a movable node: the optimiser's mesh), ``n_moved``,
     ``max_move`` (input units), ``max_surface_projection`` (how far a movable boundary node
-    was from the surface), ``untangle``, ``optimisation`` (:func:`.optimize.optimize_mesh`'s
+    was from the surface), ``surface`` (``"given"`` or ``"own boundary"``), ``untangle``, ``optimisation`` (:func:`.optimize.optimize_mesh`'s
     report), ``rescue`` (:mod:`.rescue`, None when nothing stayed inverted) and ``deviation``
     (two-sided, ``max`` input units, ``max_rel`` / ``mean_rel`` of the diagonal, ``bound_rel``).
 
@@ -141,6 +156,9 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
     step("check", 0.0, "checking the hex mesh and the surface")
     p0, hexes = validated_mesh(points, hexes)
     movable = _movable_mask(movable, p0.shape[0])
+    own_boundary = surface is None
+    if own_boundary:
+        surface = boundary_surface(p0, hexes)
     surface, repair_report = _repaired(surface, settings)
     surface.check()
     step("distance_index", 0.0, "distance index of the surface")
@@ -209,6 +227,7 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
         "n_moved": int(np.count_nonzero(moved > 0)),
         "max_move": float(moved.max()),
         "max_surface_projection": projection,
+        "surface": "own boundary" if own_boundary else "given",
         "untangle": untangle_report,
         "optimisation": opt_report,
         "rescue": rescue,

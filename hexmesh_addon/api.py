@@ -520,25 +520,27 @@ def reoptimize_job(obj, *, selected_only=False, depsgraph=None, progress=None, c
     """A :class:`~.worker.ReoptimizeJob` (not started) for the cage of ``obj``: its nodes in world
     space, its source's surface, ``settings`` (``quality_target``, ``time_budget``, ``seed``,
     ``max_deviation``) and, with ``selected_only``, only the nodes of :func:`selected_nodes`
-    movable. HexMeshError: not a cage, no source, a source that is not a closed mesh, nothing
-    selected, topology edited; ValueError: bad settings."""
+    movable. A cage without a source (an imported hex mesh) keeps its boundary nodes on its own
+    boundary (:func:`core.existing_mesh.boundary_surface`). HexMeshError: not a cage, a source
+    that is not a closed mesh, nothing selected, topology edited; ValueError: bad settings."""
     from .worker import ReoptimizeJob
 
     cage = cage_of(obj)
     if cage is None:
         raise HexMeshError(f"'{getattr(obj, 'name', None)}' is not a hex cage (or a meshed object)")
     source = cage.hexmesh.source
-    if source is None:
-        raise HexMeshError(f"'{cage.name}' has no source object: without a surface its boundary nodes have "
-                           "nowhere to stay; mesh a closed mesh object instead")
     config = make_settings(**settings)
     points, hexes, _ = read_cage(cage)
     movable = selected_nodes(cage) if selected_only else None
-    vertices, triangles = surface_arrays(source, depsgraph)
+    if source is None:  # imported: the boundary nodes slide on the cage's own boundary
+        vertices = triangles = None
+    else:
+        vertices, triangles = surface_arrays(source, depsgraph)
     matrix = np.array(cage.matrix_world, dtype=np.float64)
     to_local = None if np.array_equal(matrix, np.eye(4)) else np.linalg.inv(matrix)
     return ReoptimizeJob(points, hexes, vertices, triangles, config, movable=movable, to_local=to_local,
-                         name=source.name, progress=progress, cancel=cancel, finish=finish)
+                         name=cage.name if source is None else source.name, progress=progress, cancel=cancel,
+                         finish=finish)
 
 
 def finish_reoptimize(cage, job):
@@ -557,7 +559,8 @@ def finish_reoptimize(cage, job):
         raise HexMeshError(f"'{cage.name}' changed while it was optimised; nothing was written")
     sj = result.cell_data["scaled_jacobian"]
     report = _quality_report(cage.hexmesh.report(), result.points, result.hexes, sj)
-    report = _with_deviation(report, result.report["reoptimize"]["deviation"])
+    if result.report["reoptimize"]["surface"] == "given":  # else it is the distance to the old boundary
+        report = _with_deviation(report, result.report["reoptimize"]["deviation"])
     report["reoptimize"] = result.report["reoptimize"]
     report["warnings"] = list(result.report.get("warnings", []))
     report["edited"] = False

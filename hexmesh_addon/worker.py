@@ -239,7 +239,8 @@ class ReoptimizeJob(MeshingJob):
     """Optimise the nodes of a cage again (:func:`core.reoptimize`) on numpy data only.
 
     ``points`` (V, 3) float64 / ``hexes`` (H, 8) the cage in world space (VTK order, positively
-    oriented), ``vertices`` / ``triangles`` its source surface in world space, ``movable`` (V,)
+    oriented), ``vertices`` / ``triangles`` its source surface in world space (None: the cage's
+    own boundary, for a cage without a source), ``movable`` (V,)
     bool or None, ``to_local`` (4, 4) or None: the inverse of the cage object's transform, for
     the local node positions written back. Afterwards ``result`` is the core's result (world
     space) and ``arrays`` a dict: ``local_points`` (V, 3), ``edge_ratio`` and ``hex_centers``
@@ -264,7 +265,7 @@ class ReoptimizeJob(MeshingJob):
         from ..core.surface import Surface
         from .analysis import hex_centers
 
-        surface = Surface.from_arrays(self.vertices, self.triangles, name=self.name)
+        surface = None if self.vertices is None else Surface.from_arrays(self.vertices, self.triangles, name=self.name)
         result = reoptimize(self.points, self.hexes, surface, self.settings, movable=self.movable,
                             progress=self._report, cancel=self._check_cancel, finish=self._check_finish)
         self._report("cage", 0.0, "preparing the cage")

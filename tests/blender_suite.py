@@ -800,9 +800,18 @@ def optimise_cage_after_editing():
     bpy.ops.object.mode_set(mode="OBJECT")
     bpy.context.view_layer.objects.active = cage
     unchanged(lambda: bpy.ops.hexmesh.reoptimize(), ["open"], "open source surface")
-    bpy.data.objects.remove(src)
+    bpy.data.objects.remove(src)  # no source (as an imported cage): its own boundary is the surface
     bpy.context.view_layer.objects.active = cage
-    unchanged(lambda: bpy.ops.hexmesh.reoptimize(), ["no source object"], "no source")
+    before, _, _ = api.read_cage(cage)
+    _move_nodes(cage, seed=4, scale=0.01, nodes=~np.isin(np.arange(len(before)), boundary))
+    expect_equal(bpy.ops.hexmesh.reoptimize(), {"FINISHED"}, "reoptimize without a source")
+    after, _, _ = api.read_cage(cage)
+    report = cage.hexmesh.report()
+    expect_equal(report["reoptimize"]["surface"], "own boundary", "surface used")
+    expect(quality.scaled_jacobian(after, hexes).min() > 0.3, "no-source cage optimised")
+    own = mod("core.existing_mesh").boundary_surface(before, hexes)
+    own_distance = mod("core.distance").TriangleSurfaceDistance(own.vertices, own.triangles)
+    expect(own_distance.closest_points(after[boundary])[0].max() < 1e-6, "boundary kept on its own shape")
 
 
 def _lsdyna_counts(path):

@@ -232,3 +232,22 @@ def test_another_meshers_hex_mesh_of_a_sphere_gets_better():
     after = scaled_jacobian(out.points, out.hexes)
     assert before.min() < 0.25 and after.min() > before.min() + 0.15 and after.mean() > before.mean()
     assert out.report["reoptimize"]["deviation"]["max_rel"] < 0.01
+
+
+def test_without_a_surface_the_boundary_keeps_its_own_shape(blob):
+    surface, result = blob
+    from core.existing_mesh import boundary_surface
+
+    boundary = _boundary_nodes(result.hexes)
+    inner = ~np.isin(np.arange(len(result.points)), boundary)
+    shaken = result.points.copy()
+    shaken[inner] = _noisy(result, scale=0.02, seed=7)[inner]
+    assert scaled_jacobian(shaken, result.hexes).min() < 0
+    own = boundary_surface(result.points, result.hexes)
+    assert own.triangles.shape[0] == 2 * len(__import__("core.topology").topology.boundary_quads(result.hexes)[0])
+    own.check()  # closed, manifold, oriented
+    out = core.reoptimize(shaken, result.hexes, None, Settings(time_budget=5))
+    assert out.report["reoptimize"]["surface"] == "own boundary"
+    assert scaled_jacobian(out.points, out.hexes).min() > 0.4
+    dist = TriangleSurfaceDistance(own.vertices, own.triangles)
+    assert dist.closest_points(out.points[boundary])[0].max() < 1e-9
