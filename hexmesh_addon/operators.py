@@ -69,7 +69,14 @@ class _ModalJob:
             shown = "cancelling" if job.cancel_requested else "finishing" if job.finish_requested else stage
             self._show(context, shown, fraction, message)
             return {"PASS_THROUGH"}
+        outcome = self._outcome(context, job)
+        if outcome == {"RUNNING_MODAL"}:  # the next job of a batch runs
+            return outcome
         self._cleanup(context)
+        return outcome
+
+    def _outcome(self, context, job):
+        """What a finished job gives: a warning (cancelled), an error, or ``_complete``."""
         if job.cancelled:
             return self._fail("cancelled; nothing was changed", "WARNING")
         if job.error is not None:
@@ -77,6 +84,12 @@ class _ModalJob:
                 print(job.traceback)
             return self._fail(job.error)
         return self._complete(context, job)
+
+    def _next_job(self, context, job, name):
+        """Hand the running modal over to ``job`` (started here), the next of a batch."""
+        self._job = job.start()
+        _active["job"] = self._job
+        context.window_manager.hexmesh_job.source_name = name
 
     def _show(self, context, stage, fraction, message):
         wm = context.window_manager
@@ -113,7 +126,7 @@ class _ModalJob:
 
 
 class HEXMESH_OT_generate(_ModalJob, bpy.types.Operator):
-    """Mesh the active object with hexahedra into a hex cage object (<name>_hex)"""
+    """Mesh the active object (and every other selected mesh object) with hexahedra into hex cage objects (<name>_hex)"""
 
     bl_idname = "hexmesh.generate"
     bl_label = "Generate Hex Mesh"
@@ -150,69 +163,146 @@ class HEXMESH_OT_generate(_ModalJob, bpy.types.Operator):
         return settings_kwargs(self)
 
     @staticmethod
-    def _source(context):
-        """The active object, or the source of the active cage (Generate on a cage re-meshes it)."""
-        obj = context.active_object
-        if obj is not None and obj.type == "MESH" and obj.hexmesh.is_cage and obj.hexmesh.source is not None:
-            return obj.hexmesh.source
-        return obj
+    def _sources(context):
+        """What to mesh: the active object, then every other selected mesh object, each once; a
+        cage stands for its source (Generate on a cage re-meshes it) and a cage without one is
+        left out unless it is the active object (which then gets the error)."""
+
+        def source_of(obj):
+            if obj is not None and obj.type == "MESH" and obj.hexmesh.is_cage and obj.hexmesh.source is not None:
+                return obj.hexmesh.source
+            return obj
+
+        first = source_of(context.active_object)
+        out = [first]
+        for obj in getattr(context, "selected_objects", None) or ():
+            other = source_of(obj)
+            if other.type == "MESH" and not other.hexmesh.is_cage and all(other is not o for o in out):
+                out.append(other)
+        return [o for o in out if o is not None] if len(out) > 1 else out
+
+    def _start_batch(self, sources):
+        # names, not objects: an object deleted while a job runs must not leave a dead reference
+        self._queue = [None if o is None else o.name for o in sources]
+        self._batch = len(sources) > 1
+        self._made, self._failures = [], []
+
+    def _failed(self, name, message):
+        self._failures.append((name, message))
+
+    def _finish_batch(self, context, cancelled=False):
+        """Select the cages made, report them and the failures; one object's failure is an error
+        as before, in a batch a warning each (an error only when nothing was meshed)."""
+        for k, cage in enumerate(self._made):  # the first (the active object's) becomes active
+            self._select_cage(context, cage, keep=k > 0)
+        for cage in self._made:
+            report = cage.hexmesh.report()
+            self.report({"INFO"}, f"HexMesh: {cage.name}: {api.summary_line(report)}")
+            self._report_warnings(report)
+        level = "WARNING" if self._batch and self._made else "ERROR"
+        for name, message in self._failures:
+            named = not self._batch or name is None or name in message
+            self.report({level}, f"HexMesh: {message}" if named else f"HexMesh: '{name}': {message}")
+        if cancelled:
+            self.report({"WARNING"}, "HexMesh: cancelled; " + (
+                f"{len(self._made)} cages were made before" if self._made else "nothing was changed"))
+        if self._batch and (self._failures or cancelled):
+            self.report({"INFO"}, f"HexMesh: meshed {len(self._made)} of {len(self._made) + len(self._failures)}"
+                                  f"{' before cancelling' if cancelled else ''}")
+        return {"FINISHED"} if self._made else {"CANCELLED"}
 
     # -- synchronous ----------------------------------------------------------------------------
     def execute(self, context):
-        source = self._source(context)
+        self._start_batch(self._sources(context))
         wm = context.window_manager
+        try:
+            kwargs = self._settings(context)
+            api.make_settings(**kwargs)
+        except ValueError as exc:
+            return self._fail(str(exc))
+        cancelled = False
         wm.progress_begin(0, 100)
         try:
-            cage, report = api.mesh_object(
-                source,
-                depsgraph=context.evaluated_depsgraph_get(),
-                progress=lambda _stage, fraction, _msg: wm.progress_update(int(100 * fraction)),
-                **self._settings(context),
-            )
-        except CancelledError as exc:
-            return self._fail(str(exc), "WARNING")
-        except (HexMeshError, ValueError) as exc:
-            return self._fail(str(exc))
+            for name in self._queue:
+                source = None if name is None else bpy.data.objects.get(name)
+                try:
+                    cage, _ = api.mesh_object(
+                        source,
+                        depsgraph=context.evaluated_depsgraph_get(),
+                        progress=lambda _stage, fraction, _msg: wm.progress_update(int(100 * fraction)),
+                        **kwargs,
+                    )
+                except CancelledError:
+                    cancelled = True
+                    break
+                except (HexMeshError, ValueError) as exc:
+                    self._failed(name, str(exc))
+                else:
+                    self._made.append(cage)
         finally:
             wm.progress_end()
-        self._select_cage(context, cage)
-        self.report({"INFO"}, f"HexMesh: {cage.name}: {api.summary_line(report)}")
-        self._report_warnings(report)
-        return {"FINISHED"}
+        return self._finish_batch(context, cancelled)
 
     @staticmethod
-    def _select_cage(context, cage):
+    def _select_cage(context, cage, keep=False):
         try:
-            for ob in context.selected_objects:
-                ob.select_set(False)
+            if not keep:
+                for ob in context.selected_objects:
+                    ob.select_set(False)
             cage.select_set(True)
-            context.view_layer.objects.active = cage
+            if not keep:
+                context.view_layer.objects.active = cage
         except (RuntimeError, ValueError):
             pass  # the cage's collection is not in this view layer
 
     # -- modal ----------------------------------------------------------------------------------
     def invoke(self, context, event):
-        source = self._source(context)
+        self._start_batch(self._sources(context))
         try:
-            settings = api.make_settings(**self._settings(context))
-            vertices, triangles = api.surface_arrays(source, context.evaluated_depsgraph_get())
-        except (HexMeshError, ValueError) as exc:
+            self._settings_checked = api.make_settings(**self._settings(context))
+        except ValueError as exc:
             return self._fail(str(exc))
-        self._source_name = source.name
-        return self._start_modal(context, MeshingJob(vertices, triangles, settings, name=source.name), source.name)
+        job = self._prepare_next(context)
+        if job is None:
+            return self._finish_batch(context)
+        return self._start_modal(context, job, self._source_name)
 
-    def _complete(self, context, job):
-        source = bpy.data.objects.get(self._source_name)
-        if source is None:
-            return self._fail(f"the source object '{self._source_name}' was deleted while meshing")
-        try:
-            cage = api.finish_job(source, job)
-        except (HexMeshError, ValueError) as exc:
-            return self._fail(str(exc))
-        self._select_cage(context, cage)
-        self.report({"INFO"}, f"HexMesh: {cage.name}: {api.summary_line(cage.hexmesh.report())}")
-        self._report_warnings(cage.hexmesh.report())
-        return {"FINISHED"}
+    def _prepare_next(self, context):
+        """The next object's job (not started), or None when none is left; an object whose
+        surface cannot be read is a failure of the batch."""
+        while self._queue:
+            name = self._queue.pop(0)
+            source = None if name is None else bpy.data.objects.get(name)
+            try:
+                vertices, triangles = api.surface_arrays(source, context.evaluated_depsgraph_get())
+            except HexMeshError as exc:
+                self._failed(name, str(exc))
+                continue
+            self._source_name = name
+            return MeshingJob(vertices, triangles, self._settings_checked, name=name)
+        return None
+
+    def _outcome(self, context, job):
+        if job.cancelled:
+            return self._finish_batch(context, cancelled=True)
+        if job.error is not None:
+            if job.traceback:
+                print(job.traceback)
+            self._failed(self._source_name, job.error)
+        else:
+            source = bpy.data.objects.get(self._source_name)
+            if source is None:
+                self._failed(self._source_name, f"the source object '{self._source_name}' was deleted while meshing")
+            else:
+                try:
+                    self._made.append(api.finish_job(source, job))
+                except (HexMeshError, ValueError) as exc:
+                    self._failed(self._source_name, str(exc))
+        following = self._prepare_next(context)
+        if following is not None:
+            self._next_job(context, following, self._source_name)
+            return {"RUNNING_MODAL"}
+        return self._finish_batch(context)
 
 
 class HEXMESH_OT_cancel(bpy.types.Operator):

@@ -515,6 +515,44 @@ def finish_now_keeps_the_best_mesh():
 
 
 @check
+def generate_meshes_every_selected_object():
+    """Generate with several objects selected meshes each (the active one first); one that fails
+    is a warning and changes nothing, the others still get their cages; a cage stands for its
+    source; nothing meshable at all is an error naming each."""
+    reset()
+    bpy.ops.mesh.primitive_uv_sphere_add(location=(0, 0, 0))
+    first = bpy.context.active_object
+    bpy.ops.mesh.primitive_uv_sphere_add(location=(3, 0, 0))
+    second = bpy.context.active_object
+    bpy.ops.mesh.primitive_grid_add(location=(6, 0, 0))
+    grid = bpy.context.active_object
+    grid_snapshot = object_snapshot(grid)
+    for obj in (first, second, grid):
+        obj.select_set(True)
+    bpy.context.view_layer.objects.active = first
+    expect_equal(bpy.ops.hexmesh.generate(stage="dual", resolution=6), {"FINISHED"}, "batch generate")
+    cages = sorted(o.name for o in bpy.data.objects if o.hexmesh.is_cage)
+    expect_equal(cages, ["Sphere.001_hex", "Sphere_hex"], "a cage per meshable object")
+    expect_equal(object_snapshot(grid), grid_snapshot, "the open grid is unchanged")
+    expect(bpy.context.active_object.name == "Sphere_hex", "the active object's cage is active")
+    expect(all(bpy.data.objects[n].select_get() for n in cages), "every cage made is selected")
+    before = counts()
+    for obj in bpy.data.objects:
+        obj.select_set(obj.name in ("Sphere_hex", "Sphere"))  # a cage and its own source: once
+    bpy.context.view_layer.objects.active = bpy.data.objects["Sphere_hex"]
+    expect_equal(bpy.ops.hexmesh.generate(stage="dual", resolution=7), {"FINISHED"}, "cage + source")
+    expect_equal(counts(), before, "re-meshed once, in place")
+    expect_equal(bpy.data.objects["Sphere_hex"].hexmesh.report()["settings"]["resolution"], 7.0, "re-meshed")
+    bpy.ops.mesh.primitive_grid_add(location=(9, 0, 0))
+    other_grid = bpy.context.active_object
+    grid.select_set(True)
+    before = counts()
+    text = expect_raises(lambda: bpy.ops.hexmesh.generate(stage="dual", resolution=6), ["open"], "two open grids")
+    expect(grid.name in text and other_grid.name in text, f"each failure named: {text}")
+    expect_equal(counts(), before, "nothing meshable: nothing made")
+
+
+@check
 def settings_presets_and_replace():
     reset()
     bpy.ops.mesh.primitive_uv_sphere_add()
