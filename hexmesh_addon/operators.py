@@ -193,9 +193,11 @@ class HEXMESH_OT_generate(_ModalJob, bpy.types.Operator):
     def _finish_batch(self, context, cancelled=False):
         """Select the cages made, report them and the failures; one object's failure is an error
         as before, in a batch a warning each (an error only when nothing was meshed)."""
-        for k, cage in enumerate(self._made):  # the first (the active object's) becomes active
+        # by name: a cage deleted while the next object was meshed is simply gone
+        made = [c for c in (bpy.data.objects.get(n) for n in self._made) if c is not None]
+        for k, cage in enumerate(made):  # the first (the active object's) becomes active
             self._select_cage(context, cage, keep=k > 0)
-        for cage in self._made:
+        for cage in made:
             report = cage.hexmesh.report()
             self.report({"INFO"}, f"HexMesh: {cage.name}: {api.summary_line(report)}")
             self._report_warnings(report)
@@ -238,7 +240,7 @@ class HEXMESH_OT_generate(_ModalJob, bpy.types.Operator):
                 except (HexMeshError, ValueError) as exc:
                     self._failed(name, str(exc))
                 else:
-                    self._made.append(cage)
+                    self._made.append(cage.name)
         finally:
             wm.progress_end()
         return self._finish_batch(context, cancelled)
@@ -295,7 +297,7 @@ class HEXMESH_OT_generate(_ModalJob, bpy.types.Operator):
                 self._failed(self._source_name, f"the source object '{self._source_name}' was deleted while meshing")
             else:
                 try:
-                    self._made.append(api.finish_job(source, job))
+                    self._made.append(api.finish_job(source, job).name)
                 except (HexMeshError, ValueError) as exc:
                     self._failed(self._source_name, str(exc))
         following = self._prepare_next(context)

@@ -552,6 +552,69 @@ def generate_meshes_every_selected_object():
     expect_equal(counts(), before, "nothing meshable: nothing made")
 
 
+class _FakeOperator:
+    """Stands in for an operator instance (Blender makes those only inside an operator call):
+    the operator class's methods bound to this object, ``report`` recorded. Lets the modal
+    path's steps run headless, where there is no window for the timer."""
+
+    def __init__(self, cls):
+        self._cls = cls
+        self.reports = []
+
+    def report(self, level, text):
+        self.reports.append((sorted(level)[0], text))
+
+    def __getattr__(self, name):
+        import inspect
+
+        raw = inspect.getattr_static(self._cls, name)
+        if isinstance(raw, staticmethod):
+            return raw.__func__
+        if isinstance(raw, classmethod):
+            return raw.__func__.__get__(self._cls)
+        value = getattr(self._cls, name)
+        return value.__get__(self) if inspect.isfunction(value) else value
+
+
+@check
+def generate_batch_modal_steps():
+    """The modal Generate's steps on several objects, as its timer would run them: each job's
+    outcome starts the next object's job; a failing object is a warning; the cages are made."""
+    reset()
+    operators = mod("hexmesh_addon.operators")
+    bpy.ops.mesh.primitive_uv_sphere_add(location=(0, 0, 0))
+    first = bpy.context.active_object
+    bpy.ops.mesh.primitive_grid_add(location=(3, 0, 0))
+    grid = bpy.context.active_object
+    bpy.ops.mesh.primitive_uv_sphere_add(location=(6, 0, 0))
+    last = bpy.context.active_object
+    for obj in (first, grid, last):
+        obj.select_set(True)
+    bpy.context.view_layer.objects.active = first
+    op = _FakeOperator(operators.HEXMESH_OT_generate)
+    op._start_batch(op._sources(bpy.context))
+    expect_equal(op._queue, [first.name, grid.name, last.name], "batch order: the active object first")
+    op._settings_checked = mod("core.settings").Settings(stage="dual", resolution=6)
+    job = op._prepare_next(bpy.context).start()
+    outcomes, names = [], [op._source_name]
+    while True:
+        expect(job.wait(120), "a batch job did not end")
+        outcome = op._outcome(bpy.context, job)
+        outcomes.append(outcome)
+        if outcome != {"RUNNING_MODAL"}:
+            break
+        expect(op._job is not job and operators.active_job() is op._job, "the next job is the active one")
+        job = op._job
+        names.append(op._source_name)
+    operators._active["job"] = None
+    expect_equal(names, [first.name, grid.name, last.name], "a job per object (the open grid's fails in its thread)")
+    expect_equal(outcomes, [{"RUNNING_MODAL"}, {"RUNNING_MODAL"}, {"FINISHED"}], "outcomes")
+    expect(bpy.data.objects.get(first.name + "_hex") and bpy.data.objects.get(last.name + "_hex"), "both cages")
+    warnings = [text for level, text in op.reports if level == "WARNING"]
+    expect(any(grid.name in w and "open" in w for w in warnings), f"the grid's failure is a warning: {op.reports}")
+    expect(bpy.context.active_object.name == first.name + "_hex", "the first cage is active")
+
+
 @check
 def settings_presets_and_replace():
     reset()
@@ -821,10 +884,15 @@ def optimise_cage_after_editing():
         raise CheckFailed("cancel ignored")
     expect_equal(object_snapshot(cage), snap, "cancelled: cage changed")
 
-    job = api.reoptimize_job(cage, time_budget=2.0).start()  # the modal operator's thread
+    _move_nodes(cage, seed=11, scale=0.01)
+    job = api.reoptimize_job(cage, time_budget=2.0).start()  # the modal operator's thread and outcome
     expect(job.wait(120) and job.result is not None, f"threaded job: {job.error}")
-    api.finish_reoptimize(cage, job)
+    op = _FakeOperator(mod("hexmesh_addon.operators").HEXMESH_OT_reoptimize)
+    op._cage_name = cage.name
+    expect_equal(op._outcome(bpy.context, job), {"FINISHED"}, "modal outcome")
+    expect(any(level == "INFO" and "nodes moved" in text for level, text in op.reports), f"reports {op.reports}")
     expect(cage.hexmesh.report()["reoptimize"]["optimisation"]["seconds"] <= 2.5, "budget of the threaded job")
+    expect(quality.scaled_jacobian(api.read_cage(cage)[0], hexes).min() > 0, "the modal result is written")
 
     src_mesh = src.data
     src_mesh.polygons[0].select = True
