@@ -468,9 +468,10 @@ def _deviation_from_source(cage, points, hexes, bound_rel):
 def update_cage_quality(obj):
     """Measure a cage again from its current node positions (after moving nodes by hand) and
     rewrite its quality attributes (``scaled_jacobian``, ``edge_ratio``, ``hex_center``,
-    ``scaled_jacobian_min``, the quality colours) and its report (quality summary, histogram,
-    deviation from the source's surface where the report had one; ``edited`` true). Returns the
-    new report. HexMeshError: not a cage, topology edited, in Edit Mode (switch to Object Mode
+    ``scaled_jacobian_min``, the quality colours), its stored doubles (the moved float32
+    positions become the exact ones, so :func:`.cage.moved_node_count` is 0 again) and its
+    report (quality summary, histogram, deviation from the source's surface where the report
+    had one; ``edited`` true). Returns the new report. HexMeshError: not a cage, topology edited, in Edit Mode (switch to Object Mode
     first; the operator does that)."""
     cage = cage_of(obj)
     if cage is None:
@@ -489,6 +490,7 @@ def update_cage_quality(obj):
             report = _with_deviation(report, deviation)
     report["edited"] = True
     report_json = json.dumps(report, default=_json_default)
+    cage_format.write_node_positions(cage.data, local)  # the doubles now are the measured positions
     cage_format.write_quality(cage.data, sj, er, hex_centers(local, hexes))
     cage.hexmesh.report_json = report_json
     return report

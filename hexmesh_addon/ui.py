@@ -1,8 +1,10 @@
 """Sidebar panel View3D > N > "Hex Mesh": settings, Generate, progress, result and inspection."""
 
 import bpy
+from bpy.app.handlers import persistent
 
 from . import api
+from . import cage as cage_format
 from .analysis import HISTOGRAM_LABELS
 from .nodes import inspect_modifier, input_identifier
 from .operators import active_job
@@ -93,6 +95,12 @@ class VIEW3D_PT_hexmesh_result(_HexMeshPanel, bpy.types.Panel):
                            f"{int(again.get('n_moved') or 0):,} nodes moved", icon="INFO")
         if report.get("edited"):
             col.label(text="Measured again after editing by hand", icon="INFO")
+        if cage.mode == "EDIT":
+            col.label(text="Editing: Update Quality measures the moved nodes", icon="INFO")
+        else:
+            moved = moved_nodes(cage)
+            if moved:
+                col.label(text=f"{moved:,} nodes moved since measured: press Update Quality", icon="ERROR")
         counts = report.get("sj_histogram") or []
         if counts:
             header, body = layout.panel("hexmesh_histogram", default_closed=False)
@@ -153,6 +161,32 @@ class VIEW3D_PT_hexmesh_inspect(_HexMeshPanel, bpy.types.Panel):
         op.threshold = float(mod[input_identifier(mod, "Threshold")])
 
 
+#: bumped by :func:`_note_geometry_updates` on every depsgraph update that changed geometry;
+#: the moved-node counts below are recomputed only after such an update
+_geometry_generation = [0]
+_moved_cache = {}
+
+
+@persistent
+def _note_geometry_updates(scene, depsgraph):
+    for update in depsgraph.updates:
+        if update.is_updated_geometry:
+            _geometry_generation[0] += 1
+            return
+
+
+def moved_nodes(cage):
+    """:func:`.cage.moved_node_count` of ``cage``, cached until geometry changes somewhere."""
+    key = cage.data.name_full
+    hit = _moved_cache.get(key)
+    if hit is None or hit[0] != _geometry_generation[0]:
+        if len(_moved_cache) > 16:
+            _moved_cache.clear()
+        hit = (_geometry_generation[0], cage_format.moved_node_count(cage.data))
+        _moved_cache[key] = hit
+    return hit[1]
+
+
 def _fmt(value):
     return f"{value:.3f}" if isinstance(value, (int, float)) else "n/a"
 
@@ -163,8 +197,12 @@ classes = (VIEW3D_PT_hexmesh, VIEW3D_PT_hexmesh_result, VIEW3D_PT_hexmesh_inspec
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
+    bpy.app.handlers.depsgraph_update_post.append(_note_geometry_updates)
 
 
 def unregister():
+    if _note_geometry_updates in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.remove(_note_geometry_updates)
+    _moved_cache.clear()
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)

@@ -776,7 +776,25 @@ def edited_cage_is_measured_again():
     expect(np.allclose(cd2["scaled_jacobian"], sj), "the exported SJ is the moved mesh's")
 
     bpy.context.view_layer.objects.active = cage
+    cage_format = mod("hexmesh_addon.cage")
+    expect_equal(cage_format.moved_node_count(cage.data), len(moved), "every node moved")
+
+    def panel_labels():
+        bpy.context.view_layer.update()  # runs the depsgraph handlers, as a redraw would follow
+        log = []
+        holder = type("PanelSelf", (), {})()
+        holder.layout = RecordingLayout(log)
+        bpy.types.VIEW3D_PT_hexmesh_result.draw(holder, bpy.context)
+        return [c[2].get("text", "") for c in log if c[0] == "label"]
+
+    expect(f"{len(moved):,} nodes moved since measured: press Update Quality" in panel_labels(),
+           "the panel says the quality is stale")
     expect_equal(bpy.ops.hexmesh.update_quality(), {"FINISHED"}, "update_quality")
+    expect_equal(cage_format.moved_node_count(cage.data), 0, "measured positions stored")
+    labels = panel_labels()
+    expect(not any("moved since measured" in t for t in labels) and "Measured again after editing by hand" in labels,
+           f"panel after Update Quality: {labels}")
+    expect_arrays(api.read_cage(cage)[0], moved, "Update Quality kept the moved positions")
     face_hex = attribute(cage.data, "hex_index")
     expect_arrays(attribute(cage.data, "scaled_jacobian"), sj.astype(np.float32)[face_hex], "FACE SJ updated")
     expect_arrays(attribute(cage.data, "edge_ratio"),
