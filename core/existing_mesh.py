@@ -36,6 +36,9 @@ from .settings import Settings
 from .topology import boundary_quads, conformity
 from .untangle import untangle_rounds
 
+#: the VTK node order of a hex seen in a mirror (its two quads swapped)
+MIRRORED_ORDER = (4, 5, 6, 7, 0, 1, 2, 3)
+
 #: a boundary node farther than this share of the bounding-box diagonal from the surface, before
 #: it is put back on it, gets a warning: the mesh may not be one of this surface
 FAR_FROM_SURFACE_REL = 0.05
@@ -45,7 +48,8 @@ def validated_mesh(points, hexes):
     """``(points (V, 3) float64 copy, hexes (H, 8) int64)`` of a hex mesh to optimise; raises
     :class:`~.errors.MeshError` saying what is wrong (shape, non-finite coordinates, node
     indices out of range, a hex with a repeated node, a face of more than two hexes or of two
-    with the same orientation, a boundary edge not in exactly two boundary quads)."""
+    with the same orientation, a boundary edge not in exactly two boundary quads, most hexes
+    inverted where the mirrored node order would not invert them: the other convention)."""
     p = np.array(points, dtype=np.float64, copy=True)
     if p.ndim != 2 or p.shape[1] != 3:
         raise MeshError(f"the hex mesh's points must have shape (V, 3), got {p.shape}")
@@ -75,6 +79,14 @@ def validated_mesh(points, hexes):
     if c.n_non_manifold_boundary_edges:
         raise MeshError(f"{c.n_non_manifold_boundary_edges} boundary edges are not in exactly two boundary "
                         "quads: the boundary is not a closed surface")
+    inverted = int(np.count_nonzero(scaled_jacobian(p, h) <= 0))
+    if 2 * inverted > h.shape[0]:
+        mirrored = int(np.count_nonzero(scaled_jacobian(p, h[:, MIRRORED_ORDER]) <= 0))
+        if mirrored < inverted:
+            raise MeshError(
+                f"{inverted} of {h.shape[0]} hexes are inverted in the node order given and {mirrored} in the "
+                "mirrored one: the hexes use the other node order (VTK_HEXAHEDRON: nodes 0-3 the bottom quad "
+                "counter-clockwise seen from the top, 4-7 the top quad above them); swap nodes 0-3 with 4-7")
     return p, h
 
 

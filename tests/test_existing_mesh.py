@@ -150,6 +150,7 @@ def test_a_mesh_far_from_the_surface_is_warned_about(blob):
     (lambda p, h: (p, np.concatenate([h[:1, [0, 0, 2, 3, 4, 5, 6, 7]], h[1:]])), "repeat a node"),
     (lambda p, h: (p, np.concatenate([h, h[:1]])), "shared by more than two hexes"),
     (lambda p, h: (p, np.concatenate([h[:1, [4, 5, 6, 7, 0, 1, 2, 3]], h[1:]])), "same orientation"),
+    (lambda p, h: (p, h[:, [4, 5, 6, 7, 0, 1, 2, 3]]), "the hexes use the other node order"),
 ])
 def test_unusable_meshes_are_refused_with_what_is_wrong(blob, change, message):
     surface, result = blob
