@@ -146,8 +146,9 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
     as given), ``n_inverted_before``, ``n_boundary_nodes``, ``n_movable``,
     ``n_hexes_optimised`` (those with a movable node: the optimiser's mesh), ``n_moved``,
     ``max_move`` (input units), ``max_surface_projection`` (how far a movable boundary node
-    was from the surface), ``surface`` (``"given"`` or ``"own boundary"``), ``untangle``, ``optimisation`` (:func:`.optimize.optimize_mesh`'s
-    report), ``rescue`` (:mod:`.rescue`, None when nothing stayed inverted) and ``deviation``
+    was from the surface), ``surface`` (``"given"`` or ``"own boundary"``), ``untangle``,
+    ``optimisation`` (:func:`.optimize.optimize_mesh`'s report), ``rescue`` (:mod:`.rescue`,
+    None when nothing stayed inverted) and ``deviation``
     (two-sided, ``max`` input units, ``max_rel`` / ``mean_rel`` of the diagonal, ``bound_rel``).
 
     Raises :class:`~.errors.MeshError` for an unusable hex mesh,

@@ -471,8 +471,8 @@ def update_cage_quality(obj):
     ``scaled_jacobian_min``, the quality colours), its stored doubles (the moved float32
     positions become the exact ones, so :func:`.cage.moved_node_count` is 0 again) and its
     report (quality summary, histogram, deviation from the source's surface where the report
-    had one; ``edited`` true). Returns the new report. HexMeshError: not a cage, topology edited, in Edit Mode (switch to Object Mode
-    first; the operator does that)."""
+    had one; ``edited`` true). Returns the new report. HexMeshError: not a cage, topology
+    edited, in Edit Mode (switch to Object Mode first; the operator does that)."""
     cage = cage_of(obj)
     if cage is None:
         raise HexMeshError(f"'{getattr(obj, 'name', None)}' is not a hex cage (or a meshed object)")
