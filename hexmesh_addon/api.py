@@ -517,12 +517,33 @@ def selected_nodes(cage, rings=1):
     return grown_by_hex_rings(nodes, hexes, rings)
 
 
-def reoptimize_job(obj, *, selected_only=False, depsgraph=None, progress=None, cancel=None, finish=None,
+def moved_nodes(cage, rings=2):
+    """(V,) bool: the nodes moved since the cage was measured (:func:`.cage.moved_node_count`),
+    grown by ``rings`` hex rings so the hexes around them can give way. HexMeshError when none
+    moved."""
+    from ..core.topology import grown_by_hex_rings
+
+    if cage.mode == "EDIT":
+        cage.update_from_editmode()
+    mesh = cage.data
+    moved = cage_format.moved_nodes(mesh)
+    if not moved.any():
+        raise HexMeshError(f"no node of '{cage.name}' was moved since it was measured: move nodes first, or optimise "
+                           "the whole cage or its selected hexes")
+    return grown_by_hex_rings(moved, cage_format.cage_hexes(mesh), rings)
+
+
+#: which nodes Optimise Cage moves: every node, those of the selected hexes, those moved by hand
+REOPTIMIZE_SCOPES = ("ALL", "SELECTED", "MOVED")
+
+
+def reoptimize_job(obj, *, scope="ALL", depsgraph=None, progress=None, cancel=None, finish=None,
                    **settings):
     """A :class:`~.worker.ReoptimizeJob` (not started) for the cage of ``obj``: its nodes in world
     space, its source's surface, ``settings`` (``quality_target``, ``time_budget``, ``seed``,
-    ``max_deviation``) and, with ``selected_only``, only the nodes of :func:`selected_nodes`
-    movable. A cage without a source (an imported hex mesh) keeps its boundary nodes on its own
+    ``max_deviation``) and ``scope`` (:data:`REOPTIMIZE_SCOPES`): every node movable, only
+    those of :func:`selected_nodes` (the selected hexes and one ring) or of :func:`moved_nodes`
+    (the nodes moved by hand and two rings). A cage without a source (an imported hex mesh) keeps its boundary nodes on its own
     boundary (:func:`core.existing_mesh.boundary_surface`). HexMeshError: not a cage, a source
     that is not a closed mesh, nothing selected, topology edited; ValueError: bad settings."""
     from .worker import ReoptimizeJob
@@ -533,7 +554,9 @@ def reoptimize_job(obj, *, selected_only=False, depsgraph=None, progress=None, c
     source = cage.hexmesh.source
     config = make_settings(**settings)
     points, hexes, _ = read_cage(cage)
-    movable = selected_nodes(cage) if selected_only else None
+    if scope not in REOPTIMIZE_SCOPES:
+        raise ValueError(f"scope must be one of {', '.join(REOPTIMIZE_SCOPES)}, not {scope!r}")
+    movable = {"ALL": lambda: None, "SELECTED": lambda: selected_nodes(cage), "MOVED": lambda: moved_nodes(cage)}[scope]()
     if source is None:  # imported: the boundary nodes slide on the cage's own boundary
         vertices = triangles = None
     else:

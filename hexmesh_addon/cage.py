@@ -184,14 +184,19 @@ def write_quality(mesh, sj, edge_ratio, hex_centers):
     mesh.update()
 
 
-def moved_node_count(mesh):
-    """How many nodes were moved since the cage's quality was measured: vertices whose float32
+def moved_nodes(mesh):
+    """(V,) bool: the nodes moved since the cage's quality was measured, whose float32
     ``position`` differs from their stored double (rounded to float32). Generate, Update
     Quality and Optimise Cage store the doubles of the positions they measure."""
     pos = transfer.positions(mesh)
     try:
         bits = np.stack([transfer.get_attribute(mesh, name) for name in CO64_NAMES], axis=1)
     except KeyError:
-        return 0
+        return np.zeros(pos.shape[0], dtype=bool)
     exact = np.ascontiguousarray(bits, dtype=np.int32).view(np.float64).reshape(-1, 3).astype(np.float32)
-    return int(np.count_nonzero(np.any(exact != pos, axis=1)))
+    return np.any(exact != pos, axis=1)
+
+
+def moved_node_count(mesh):
+    """How many nodes :func:`moved_nodes` finds."""
+    return int(np.count_nonzero(moved_nodes(mesh)))

@@ -457,10 +457,14 @@ class HEXMESH_OT_reoptimize(_ModalJob, _CageOperator, bpy.types.Operator):
     bl_label = "Optimise Cage"
     bl_options = {"REGISTER", "UNDO"}
 
-    selected_only: BoolProperty(
-        name="Selected Only",
-        description="Move only the nodes of the hexes with a selected face, and of one ring of hexes around them",
-        default=False,
+    scope: EnumProperty(
+        name="Nodes",
+        items=(
+            ("ALL", "All", "Every node of the cage"),
+            ("SELECTED", "Selected", "The nodes of the hexes with a selected face, and one ring of hexes around them"),
+            ("MOVED", "Moved", "The nodes moved by hand since the cage was measured, and two rings of hexes around them"),
+        ),
+        default="ALL",
     )
 
     @classmethod
@@ -472,7 +476,7 @@ class HEXMESH_OT_reoptimize(_ModalJob, _CageOperator, bpy.types.Operator):
 
     def _options(self, context):
         scene_settings = settings_kwargs(context.scene.hexmesh)
-        return dict({name: scene_settings[name] for name in _REOPTIMIZE_SETTINGS}, selected_only=self.selected_only)
+        return dict({name: scene_settings[name] for name in _REOPTIMIZE_SETTINGS}, scope=self.scope)
 
     def execute(self, context):
         cage = _active_cage(context)

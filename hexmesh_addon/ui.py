@@ -115,8 +115,11 @@ class VIEW3D_PT_hexmesh_result(_HexMeshPanel, bpy.types.Panel):
                     split.progress(factor=count / top, text=f"{count:,}")
         row = layout.row(align=True)
         row.operator("hexmesh.update_quality", icon="FILE_REFRESH")
-        row.operator("hexmesh.reoptimize", icon="MOD_SMOOTH", text="Optimise Cage").selected_only = False
-        row.operator("hexmesh.reoptimize", icon="RESTRICT_SELECT_OFF", text="Selected").selected_only = True
+        row = layout.row(align=True)
+        row.label(text="Optimise:")
+        row.operator("hexmesh.reoptimize", icon="MOD_SMOOTH", text="All").scope = "ALL"
+        row.operator("hexmesh.reoptimize", icon="RESTRICT_SELECT_OFF", text="Selected").scope = "SELECTED"
+        row.operator("hexmesh.reoptimize", icon="ARROW_LEFTRIGHT", text="Moved").scope = "MOVED"
         row = layout.row(align=True)
         row.operator("hexmesh.show_quality", icon="COLOR")
         row.operator("hexmesh.export", icon="EXPORT", text="Export")

@@ -866,7 +866,7 @@ def optimise_cage_after_editing():
     labels = [c[2].get("text", "") for c in log if c[0] == "label"]
     expect(any(t.startswith("Optimised again: min SJ -") for t in labels), f"no optimised-again line: {labels}")
     ops = [c[1][0] for c in log if c[0] == "operator"]
-    expect("hexmesh.update_quality" in ops and ops.count("hexmesh.reoptimize") == 2, f"panel buttons {ops}")
+    expect("hexmesh.update_quality" in ops and ops.count("hexmesh.reoptimize") == 3, f"panel buttons {ops}")
 
     # Selected Only: the nodes of the selected hexes and one ring move, nothing else
     for polygon in cage.data.polygons:
@@ -879,7 +879,7 @@ def optimise_cage_after_editing():
                   "selected nodes")
     _move_nodes(cage, seed=9, scale=0.005, nodes=nodes)
     before, _, _ = api.read_cage(cage)  # the exact doubles where not moved
-    expect_equal(bpy.ops.hexmesh.reoptimize(selected_only=True), {"FINISHED"}, "reoptimize selected")
+    expect_equal(bpy.ops.hexmesh.reoptimize(scope="SELECTED"), {"FINISHED"}, "reoptimize selected")
     after, _, _ = api.read_cage(cage)
     expect_arrays(after[~nodes], before[~nodes], "unselected nodes stay")
 
@@ -889,9 +889,24 @@ def optimise_cage_after_editing():
         expect_equal(object_snapshot(cage), snap, f"{what}: cage changed")
         return text
 
+    # Moved: the nodes moved by hand and two rings move, nothing else
+    cage_format = mod("hexmesh_addon.cage")
+    unchanged(lambda: bpy.ops.hexmesh.reoptimize(scope="MOVED"), ["no node", "was moved"], "nothing moved")
+    picked_nodes = np.zeros(len(points), bool)
+    picked_nodes[hexes[7]] = True
+    _move_nodes(cage, seed=10, scale=0.01, nodes=picked_nodes)
+    expect_arrays(cage_format.moved_nodes(cage.data), picked_nodes, "moved nodes found")
+    region = topology.grown_by_hex_rings(picked_nodes, hexes, 2)
+    expect_arrays(api.moved_nodes(cage), region, "moved nodes and two rings")
+    before, _, _ = api.read_cage(cage)
+    expect_equal(bpy.ops.hexmesh.reoptimize(scope="MOVED"), {"FINISHED"}, "reoptimize moved")
+    after, _, _ = api.read_cage(cage)
+    expect_arrays(after[~region], before[~region], "nodes away from the moved ones stay")
+    expect(quality.scaled_jacobian(after, hexes).min() > 0, "the moved region is valid")
+
     for polygon in cage.data.polygons:
         polygon.select = False
-    unchanged(lambda: bpy.ops.hexmesh.reoptimize(selected_only=True), ["no face", "is selected"], "nothing selected")
+    unchanged(lambda: bpy.ops.hexmesh.reoptimize(scope="SELECTED"), ["no face", "is selected"], "nothing selected")
     CancelledError = mod("core.errors").CancelledError
     snap = object_snapshot(cage)
     try:
