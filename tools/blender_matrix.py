@@ -15,7 +15,8 @@ checks, in two fresh processes:
    (symlinks), so scipy can only come from the extension's bundled wheel; Blender's own
    validator accepts the zip; the add-on enables; ``scipy.__file__`` lies in
    ``<user>/extensions/.local/lib/pythonX.Y/site-packages``; numpy is Blender's (not bundled);
-   a UV sphere is meshed with ``hexmesh.generate`` (final stage) and with the Python API
+   a UV sphere is meshed with ``hexmesh.generate`` (final stage; its cage then edited,
+   measured with ``hexmesh.update_quality`` and optimised with ``hexmesh.reoptimize``) and with the Python API
    (``api.mesh_object``, dual stage), and ``blender --command hexmesh`` (``cli_command.run``)
    meshes a file: counts, 6 faces per hex, min scaled Jacobian > 0; the polish's block LPs
    (``core.lp.solve_ipm_blocks``) run on two threads with the bundled scipy's HiGHS ten times,
@@ -210,6 +211,20 @@ def _inside_blender(args, user, result, note):
     if not note("cage object Ball_hex", cage is not None and cage.hexmesh.source == src):
         return 1
     check_cage(f"operator {stage}", cage, cage.hexmesh.report())
+    if args.phase == "install":  # the fix step: nodes moved by hand, measured and optimised again
+        co = [v.co.copy() for v in cage.data.vertices]
+        cage.data.vertices[0].co = co[0] * 0.8 + co[-1] * 0.2
+        cage.data.update()
+        bpy.context.view_layer.objects.active = cage
+        status = bpy.ops.hexmesh.update_quality()
+        edited = cage.hexmesh.report().get("edited")
+        note("hexmesh.update_quality", status == {"FINISHED"} and edited is True, (status, edited))
+        cage.data.vertices[1].co = co[1] * 0.9 + co[-2] * 0.1
+        cage.data.update()
+        status = bpy.ops.hexmesh.reoptimize(scope="MOVED")
+        report = cage.hexmesh.report()
+        note("hexmesh.reoptimize(scope='MOVED')", status == {"FINISHED"} and report.get("min_sj", -1) > 0,
+             (status, report.get("min_sj"), (report.get("reoptimize") or {}).get("n_movable")))
 
     if args.phase == "install":
         # the Python API of the README's headless section
