@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from .errors import CancelledError, MeshError
+from .errors import CancelledError, MeshError, SurfaceError
 from .final import AIM_SJ_FLOOR
 from .fit_refinement import surface_diagonal
 from .hausdorff import two_sided_distances
@@ -38,6 +38,12 @@ from .untangle import untangle_rounds
 
 #: the VTK node order of a hex seen in a mirror (its two quads swapped)
 MIRRORED_ORDER = (4, 5, 6, 7, 0, 1, 2, 3)
+
+#: the untangling before the optimiser and the rescue after it (neither counts against the time
+#: budget) run only while at most this many hexes are inverted: hand edits invert a few; a mesh
+#: inverted all over (sphereInShell's 52k hexes shaken by 1% of the diagonal: 51k inverted)
+#: took 71 s and 27 s in them for a 5 work-second budget, and came out tangled anyway
+MAX_UNTANGLED_HEXES = 10_000
 
 #: a boundary node farther than this share of the bounding-box diagonal from the surface, before
 #: it is put back on it, gets a warning: the mesh may not be one of this surface
@@ -148,7 +154,9 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
     ``max_move`` (input units), ``max_surface_projection`` (how far a movable boundary node
     was from the surface), ``surface`` (``"given"`` or ``"own boundary"``), ``untangle``,
     ``optimisation`` (:func:`.optimize.optimize_mesh`'s report), ``rescue`` (:mod:`.rescue`,
-    None when nothing stayed inverted) and ``deviation``
+    None when nothing stayed inverted or too many did), ``untangled_outside_budget`` (false:
+    more than ``MAX_UNTANGLED_HEXES`` were inverted, only the optimiser untangled) and
+    ``deviation``
     (two-sided, ``max`` input units, ``max_rel`` / ``mean_rel`` of the diagonal, ``bound_rel``).
 
     Raises :class:`~.errors.MeshError` for an unusable hex mesh,
@@ -172,8 +180,13 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
     own_boundary = surface is None
     if own_boundary:
         surface = boundary_surface(p0, hexes)
-    surface, repair_report = _repaired(surface, settings)
-    surface.check()
+    try:
+        surface, repair_report = _repaired(surface, settings)
+        surface.check()
+    except SurfaceError as exc:
+        if not own_boundary:
+            raise
+        raise MeshError(f"the hex mesh's own boundary cannot be its surface ({exc}); give the surface it fills") from None
     step("distance_index", 0.0, "distance index of the surface")
     dist = TriangleSurfaceDistance(surface.vertices, surface.triangles)
     diagonal = surface_diagonal(surface)
@@ -201,17 +214,24 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
     # the hexes that can change, alone: the optimiser's minimum, progress and target are theirs
     nodes, part = _movable_part(hexes, movable)
     q = p[nodes]
+    # the untangling steps outside the optimiser are not budgeted: they run while few hexes are
+    # inverted (hand edits), and a mesh tangled all over is left to the optimiser's budget
+    few = int(np.count_nonzero(scaled_jacobian(q, part) <= 0)) <= MAX_UNTANGLED_HEXES
     step("untangle", 0.0, "untangling inverted hexes")
-    q, untangle_report = untangle_rounds(q, part, on_surface[nodes], closest_with_normal, fixed=fixed[nodes],
-                                         cancel=cancel)
+    untangle_report = None
+    if few:
+        q, untangle_report = untangle_rounds(q, part, on_surface[nodes], closest_with_normal, fixed=fixed[nodes],
+                                             cancel=cancel)
     options = OptimizeOptions(target_sj=max(settings.quality_target, AIM_SJ_FLOOR), stop_sj=settings.quality_target,
                               time_budget=settings.time_budget, seed=settings.seed)
     step("optimise", 0.0, "optimising")
     q, opt_report = optimize_mesh(q, part, on_surface[nodes], lambda x: dist.closest_points(x)[1], options,
                                   fixed=fixed[nodes], progress=lambda f, m: step("optimise", f, m), cancel=cancel,
                                   finish=finish)
-    q, rescue = untangle_off_surface(q, part, on_surface[nodes], lambda x: dist.closest_points(x)[1],
-                                     fixed=fixed[nodes])
+    rescue = None
+    if int(np.count_nonzero(scaled_jacobian(q, part) <= 0)) <= MAX_UNTANGLED_HEXES:
+        q, rescue = untangle_off_surface(q, part, on_surface[nodes], lambda x: dist.closest_points(x)[1],
+                                         fixed=fixed[nodes], cancel=cancel)
     p[nodes] = q
 
     step("deviation", 0.0, "distance between the boundary and the surface")
@@ -242,6 +262,7 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
         "max_surface_projection": projection,
         "surface": "own boundary" if own_boundary else "given",
         "untangle": untangle_report,
+        "untangled_outside_budget": bool(few),
         "optimisation": opt_report,
         "rescue": rescue,
         "deviation": deviation,
@@ -261,9 +282,12 @@ def _warnings(report, settings, diagonal):
                    "of this surface?")
     n_inverted, n_degenerate = report["n_sj_below_0"], report["n_degenerate"]
     if n_inverted or n_degenerate:
+        tangled = "" if r["untangled_outside_budget"] else (
+            f" ({r['n_inverted_before']} were inverted as given, more than the {MAX_UNTANGLED_HEXES} the untangling "
+            "takes outside the budget: is this the mesh of this surface, in its units?)")
         out.append(f"{n_inverted} inverted and {n_degenerate} degenerate hexes are left (min scaled Jacobian "
-                   f"{report['min_sj']:.3f}): the mesh is not valid for a solver; raise the time budget (now "
-                   f"{settings.time_budget:g} work seconds), let more nodes move, or mesh the surface again")
+                   f"{report['min_sj']:.3f}){tangled}: the mesh is not valid for a solver; raise the time budget "
+                   f"(now {settings.time_budget:g} work seconds), let more nodes move, or mesh the surface again")
     dev = r["deviation"]
     if settings.max_deviation > 0 and dev["max_rel"] > settings.max_deviation:
         out.append(f"the mesh boundary is up to {100 * dev['max_rel']:.2f}% of the bounding-box diagonal "

@@ -29,12 +29,12 @@ RESCUE_BAD_SJ = 1e-9
 RESCUE_RINGS = 1
 
 
-def untangle_off_surface(points, hexes, surface_nodes, closest_points, fixed=None):
+def untangle_off_surface(points, hexes, surface_nodes, closest_points, fixed=None, cancel=None):
     """``(points, report)``: ``points`` (V, 3) input units with the inverted hexes of ``hexes``
     (VTK order) untangled, every node within ``RESCUE_RINGS`` hex rings of them free to move
     (``surface_nodes`` (V,) bool are not kept on the surface); ``closest_points(p (n, 3)) ->
     (n, 3)`` on the surface measures how far the moved surface nodes end up; ``fixed`` (V,)
-    bool nodes never move (None: none).
+    bool nodes never move (None: none); ``cancel()`` is polled as by the untangling.
 
     ``report`` is None when no hex is inverted; else ``n_inverted_before`` / ``_after``,
     ``accepted`` (fewer inverted hexes: the points returned are the new ones, else the input),
@@ -48,7 +48,7 @@ def untangle_off_surface(points, hexes, surface_nodes, closest_points, fixed=Non
         return points, None
     free_everywhere = np.zeros(points.shape[0], dtype=bool)  # no node is held on the surface
     p, _ = untangle_rounds(points, hexes, free_everywhere, lambda q: (q, np.zeros_like(q)),
-                           fixed=fixed, bad_sj=RESCUE_BAD_SJ, rings=RESCUE_RINGS)
+                           fixed=fixed, cancel=cancel, bad_sj=RESCUE_BAD_SJ, rings=RESCUE_RINGS)
     n_after = int(np.count_nonzero(scaled_jacobian(p, hexes) <= 0))
     report = {"n_inverted_before": n_before, "n_inverted_after": n_before, "accepted": False,
               "n_moved_nodes": 0, "n_moved_surface_nodes": 0, "max_surface_offset": 0.0, "where": None}

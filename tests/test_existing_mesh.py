@@ -252,3 +252,29 @@ def test_without_a_surface_the_boundary_keeps_its_own_shape(blob):
     assert scaled_jacobian(out.points, out.hexes).min() > 0.4
     dist = TriangleSurfaceDistance(own.vertices, own.triangles)
     assert dist.closest_points(out.points[boundary])[0].max() < 1e-9
+
+
+def test_a_mesh_tangled_all_over_is_left_to_the_budget(blob, monkeypatch):
+    # the unbudgeted untangling (before) and rescue (after) run only for a few inverted hexes
+    import core.existing_mesh as existing_mesh
+
+    surface, result = blob
+    shaken = _noisy(result)
+    n_inverted = int(np.count_nonzero(scaled_jacobian(shaken, result.hexes) <= 0))
+    monkeypatch.setattr(existing_mesh, "MAX_UNTANGLED_HEXES", 10)
+    out = core.reoptimize(shaken, result.hexes, surface, Settings(time_budget=0.5))
+    r = out.report["reoptimize"]
+    assert not r["untangled_outside_budget"] and r["untangle"] is None
+    assert r["rescue"] is None or r["rescue"]["n_inverted_before"] <= 10  # few left: rescued
+    if out.report["n_sj_below_0"]:
+        assert any(f"{n_inverted} were inverted as given, more than the 10" in w for w in out.report["warnings"])
+    monkeypatch.setattr(existing_mesh, "MAX_UNTANGLED_HEXES", 10_000)
+    out = core.reoptimize(shaken, result.hexes, surface, Settings(time_budget=0.5))
+    assert out.report["reoptimize"]["untangled_outside_budget"] and out.report["reoptimize"]["untangle"]["rounds"] >= 1
+
+
+def test_a_self_intersecting_own_boundary_is_refused(blob):
+    surface, result = blob
+    shaken = _noisy(result, scale=0.05, seed=3)
+    with pytest.raises(MeshError, match="own boundary cannot be its surface .*self-intersects.*give the surface"):
+        core.reoptimize(shaken, result.hexes, None)
