@@ -88,7 +88,7 @@ def validated_mesh(points, hexes):
     inverted = int(np.count_nonzero(scaled_jacobian(p, h) <= 0))
     if 2 * inverted > h.shape[0]:
         mirrored = int(np.count_nonzero(scaled_jacobian(p, h[:, MIRRORED_ORDER]) <= 0))
-        if mirrored < inverted:
+        if 4 * mirrored < inverted:  # mirrored, most are fine: not merely a mesh tangled all over
             raise MeshError(
                 f"{inverted} of {h.shape[0]} hexes are inverted in the node order given and {mirrored} in the "
                 "mirrored one: the hexes use the other node order (VTK_HEXAHEDRON: nodes 0-3 the bottom quad "

@@ -96,6 +96,11 @@ from .surface import (
 )
 from .unique import unique, unique_rows
 
+#: the self-intersection search stops after this many intersecting pairs (a surface tangled all
+#: over would otherwise be searched to the end; the message says "at least")
+MAX_SELF_INTERSECTIONS = 10_000
+
+
 __all__ = [
     "REL_TOL",
     "Finding",
@@ -1312,15 +1317,25 @@ class _Repairer:
     def _self_intersections(self):
         from .self_intersection import find_self_intersections
 
-        res = find_self_intersections(self.x, self.t, vertex_ids=self.geo, tol=self.tol)
+        res = find_self_intersections(self.x, self.t, vertex_ids=self.geo, tol=self.tol,
+                                      max_found=MAX_SELF_INTERSECTIONS)
         if len(res) == 0:
+            if not res.complete:  # too many overlapping triangles to examine, none crossing so far
+                self.refuse(
+                    "self_intersections", 0,
+                    f"surface could not be checked for self-intersections: its triangles overlap too much (more "
+                    f"than {res.n_candidates:,} pairs of triangles close enough to cross); it looks like a triangle "
+                    "soup or a surface tangled all over: clean it up or decimate it",
+                )
             return
         pick = _spread(len(res))
         pts = self.to_model(res.points[pick])
         parts = [f"{self.pair_label(res.pairs[i, 0], res.pairs[i, 1])} at {_fmt(p)}" for i, p in zip(pick, pts)]
+        count = _plural(len(res), "intersecting triangle pair") if res.complete else (
+            f"at least {len(res):,} intersecting triangle pairs (the search stopped there)")
         self.refuse(
             "self_intersections", len(res),
-            f"surface self-intersects: {_plural(len(res), 'intersecting triangle pair')}, e.g. " + "; ".join(parts),
+            f"surface self-intersects: {count}, e.g. " + "; ".join(parts),
             locations=pts, indices=self.tri_src[res.pairs[pick]].reshape(-1), index_kind="triangle",
         )
 

@@ -42,10 +42,16 @@ from scipy.spatial import cKDTree
 
 from .unique import unique, unique_rows
 
-__all__ = ["SelfIntersections", "candidate_pairs", "find_self_intersections"]
+__all__ = ["MAX_CANDIDATES", "SelfIntersections", "candidate_pair_chunks", "candidate_pairs", "find_self_intersections"]
 
 _CHUNK = 50_000  # query points per kd-tree chunk
 _PAIR_CHUNK = 100_000  # triangle pairs per vectorised exact test
+_MAX_CHUNK = 2_000_000  # candidate pairs enumerated at once
+#: the search gives up beyond this many candidate pairs (about 50 s of exact tests; the shared
+#: models have 5-6 per triangle, a 1M-triangle scan would have about 6M): such a surface is a
+#: triangle soup or tangled all over (a hex mesh's boundary shaken by 5% of its diagonal: 80k
+#: triangles filled 24 GB with candidates before this limit)
+MAX_CANDIDATES = 50_000_000
 
 
 def _dot(a, b):
@@ -59,6 +65,11 @@ class SelfIntersections:
 
     pairs: np.ndarray
     points: np.ndarray
+    #: false when the search stopped early: ``max_found`` pairs found, or more than
+    #: ``max_candidates`` candidate pairs (``pairs`` then holds those found so far)
+    complete: bool = True
+    #: candidate pairs examined
+    n_candidates: int = 0
 
     def __len__(self):
         return len(self.pairs)
@@ -68,13 +79,17 @@ class SelfIntersections:
 # candidates
 
 
-def candidate_pairs(vertices, triangles, tol=0.0):
-    """(k, 2) pairs ``i < j`` of triangles whose bounding spheres and boxes overlap (within tol)."""
+def candidate_pair_chunks(vertices, triangles, tol=0.0, max_chunk=None):
+    """Yield the pairs ``i < j`` of triangles whose bounding spheres and boxes overlap (within
+    ``tol``) as (k, 2) int64 arrays of at most about ``max_chunk`` pairs (default
+    ``_MAX_CHUNK``) each, so memory stays bounded whatever the surface: the neighbours of each
+    block of query centroids are counted first (``query_ball_point(return_length=True)``) and
+    the block is cut where the count would exceed it."""
+    max_chunk = _MAX_CHUNK if max_chunk is None else int(max_chunk)
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
-    m = len(t)
-    if m < 2:
-        return np.zeros((0, 2), dtype=np.int64)
+    if len(t) < 2:
+        return
     tri = v[t]
     c = tri.mean(axis=1)
     r = np.sqrt(((tri - c[:, None, :]) ** 2).sum(axis=2).max(axis=1))
@@ -87,31 +102,35 @@ def candidate_pairs(vertices, triangles, tol=0.0):
     members = [np.flatnonzero(level == k) for k in classes]
     radii = [float(r[ids].max()) for ids in members]
     trees = [cKDTree(c[ids]) for ids in members]
-    out = []
     for a, ida in enumerate(members):
         for b in range(a, len(members)):
             idb = members[b]
             radius = radii[a] + radii[b] + tol
-            if a == b:
-                ij = trees[a].query_pairs(radius, output_type="ndarray")
-                gi, gj = ida[ij[:, 0]], ida[ij[:, 1]]
-            else:
-                gi_list, gj_list = [], []
-                for s in range(0, len(ida), _CHUNK):
-                    sub = ida[s:s + _CHUNK]
+            for s in range(0, len(ida), _CHUNK):
+                block = ida[s:s + _CHUNK]
+                counts = trees[b].query_ball_point(c[block], radius, return_length=True)
+                piece = np.cumsum(counts) // max(max_chunk, 1)  # consecutive pieces of about max_chunk
+                for p in unique(piece):
+                    sub = block[piece == p]
                     sdm = cKDTree(c[sub]).sparse_distance_matrix(trees[b], radius, output_type="ndarray")
-                    gi_list.append(sub[sdm["i"]])
-                    gj_list.append(idb[sdm["j"]])
-                gi, gj = np.concatenate(gi_list), np.concatenate(gj_list)
-            if gi.size == 0:
-                continue
-            d2 = ((c[gi] - c[gj]) ** 2).sum(axis=1)
-            keep = d2 <= (r[gi] + r[gj] + tol) ** 2
-            keep &= np.all((lo[gi] <= hi[gj]) & (lo[gj] <= hi[gi]), axis=1)
-            out.append(np.stack([np.minimum(gi[keep], gj[keep]), np.maximum(gi[keep], gj[keep])], axis=1))
-    if not out:
-        return np.zeros((0, 2), dtype=np.int64)
-    return np.concatenate(out).astype(np.int64)
+                    gi, gj = sub[sdm["i"]], idb[sdm["j"]]
+                    if a == b:  # each pair twice and each triangle with itself: keep i < j
+                        once = gi < gj
+                        gi, gj = gi[once], gj[once]
+                    if gi.size == 0:
+                        continue
+                    d2 = ((c[gi] - c[gj]) ** 2).sum(axis=1)
+                    keep = d2 <= (r[gi] + r[gj] + tol) ** 2
+                    keep &= np.all((lo[gi] <= hi[gj]) & (lo[gj] <= hi[gi]), axis=1)
+                    if keep.any():
+                        yield np.stack([np.minimum(gi[keep], gj[keep]), np.maximum(gi[keep], gj[keep])],
+                                       axis=1).astype(np.int64)
+
+
+def candidate_pairs(vertices, triangles, tol=0.0):
+    """(k, 2) pairs ``i < j`` of triangles whose bounding spheres and boxes overlap (within tol)."""
+    chunks = list(candidate_pair_chunks(vertices, triangles, tol))
+    return np.concatenate(chunks) if chunks else np.zeros((0, 2), dtype=np.int64)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -322,11 +341,14 @@ def _crossing_edges(v, t, ids, tol):
 # ---------------------------------------------------------------------------------------------
 
 
-def find_self_intersections(vertices, triangles, vertex_ids=None, tol=None):
+def find_self_intersections(vertices, triangles, vertex_ids=None, tol=None, max_found=None, max_candidates=None):
     """All intersecting triangle pairs of a surface; see the module docstring.
 
-    Returns :class:`SelfIntersections` with pairs sorted lexicographically.
+    Returns :class:`SelfIntersections` with pairs sorted lexicographically. The search stops
+    early (``complete`` false) once ``max_found`` pairs are found (None: never) or before the
+    examined candidate pairs would exceed ``max_candidates`` (None: :data:`MAX_CANDIDATES`).
     """
+    max_candidates = MAX_CANDIDATES if max_candidates is None else int(max_candidates)
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
     empty = SelfIntersections(np.zeros((0, 2), dtype=np.int64), np.zeros((0, 3)))
@@ -338,10 +360,14 @@ def find_self_intersections(vertices, triangles, vertex_ids=None, tol=None):
     ids = np.arange(len(v)) if vertex_ids is None else np.asarray(vertex_ids, dtype=np.int64)
     g = ids[t]  # geometric vertex ids per corner
     nu, _ = _unit_normals(v[t[:, 0]], v[t[:, 1]], v[t[:, 2]])
-    pairs = candidate_pairs(v, t, tol)
     found_pairs, found_points = [], []
-    for s in range(0, len(pairs), _PAIR_CHUNK):
-        pr = pairs[s:s + _PAIR_CHUNK]
+    n_found = n_candidates = 0
+    complete = True
+    for pr in _pair_batches(candidate_pair_chunks(v, t, tol)):
+        if (max_found is not None and n_found >= max_found) or n_candidates + len(pr) > max_candidates:
+            complete = False
+            break
+        n_candidates += len(pr)
         gi, gj = g[pr[:, 0]], g[pr[:, 1]]
         eq = gi[:, :, None] == gj[:, None, :]  # (k, 3, 3): corner r of i equals corner c of j
         nshared = eq.sum(axis=(1, 2))
@@ -383,13 +409,22 @@ def find_self_intersections(vertices, triangles, vertex_ids=None, tol=None):
         if hit.any():
             found_pairs.append(pr[hit])
             found_points.append(point[hit])
-    cp, cpts = _crossing_edges(v, t, ids, tol)
-    if len(cp):
-        found_pairs.append(cp)
-        found_points.append(cpts)
+            n_found += int(hit.sum())
+    if complete:
+        cp, cpts = _crossing_edges(v, t, ids, tol)
+        if len(cp):
+            found_pairs.append(cp)
+            found_points.append(cpts)
     if not found_pairs:
-        return empty
+        return SelfIntersections(empty.pairs, empty.points, complete, n_candidates)
     fp = np.concatenate(found_pairs)
     pts = np.concatenate(found_points)
     fp, first = unique_rows(fp, return_index=True)  # sorted lexicographically
-    return SelfIntersections(fp, pts[first])
+    return SelfIntersections(fp, pts[first], complete, n_candidates)
+
+
+def _pair_batches(chunks):
+    """The candidate chunks cut into batches of at most ``_PAIR_CHUNK`` pairs."""
+    for chunk in chunks:
+        for s in range(0, len(chunk), _PAIR_CHUNK):
+            yield chunk[s:s + _PAIR_CHUNK]

@@ -695,3 +695,51 @@ def test_damaged_surfaces_are_refused_or_repaired_to_valid(base, ops, close, sca
         again = validate(v2, t2)
     assert again.ok, again.summary()
     Surface(v2, t2).check()
+
+
+def test_candidate_chunks_are_bounded_and_complete():
+    from core.self_intersection import candidate_pair_chunks, candidate_pairs
+
+    v, t = icosphere(1.0, 4)
+    whole = candidate_pairs(v, t)
+    chunks = list(candidate_pair_chunks(v, t, max_chunk=500))
+    assert len(chunks) > 10 and max(len(c) for c in chunks) <= 500 + 200  # cut per query point
+    joined = np.concatenate(chunks)
+    assert np.all(joined[:, 0] < joined[:, 1])
+    assert sorted(map(tuple, joined.tolist())) == sorted(map(tuple, whole.tolist()))
+    assert len(np.unique(joined, axis=0)) == len(joined)  # each pair once
+
+
+def test_a_surface_tangled_all_over_is_searched_in_bounded_time_and_memory():
+    # a sphere shaken by a third of its radius: thousands of crossings; the search stops early
+    v, t = icosphere(1.0, 4)
+    shaken = v + np.random.default_rng(0).normal(scale=0.3, size=v.shape)
+    full = find_self_intersections(shaken, t)
+    assert full.complete and len(full) > 2000
+    early = find_self_intersections(shaken, t, max_found=500)
+    assert not early.complete and 500 <= len(early) < len(full) and early.n_candidates < full.n_candidates
+    assert set(map(tuple, early.pairs.tolist())) <= set(map(tuple, full.pairs.tolist()))
+    capped = find_self_intersections(v, t, max_candidates=1000)
+    assert not capped.complete and len(capped) == 0
+    import core.repair as repair_module
+
+    mild = v + np.random.default_rng(1).normal(scale=0.02, size=v.shape)  # a few crossings: counted exactly
+    exact = find_self_intersections(mild, t)
+    assert exact.complete and 0 < len(exact) < 500
+    assert f"{len(exact)} intersecting triangle pair" in validate(mild, t).summary()
+    old = repair_module.MAX_SELF_INTERSECTIONS
+    try:
+        repair_module.MAX_SELF_INTERSECTIONS = 100
+        summary = validate(shaken, t).summary()
+        assert "self-intersects: at least " in summary and "(the search stopped there)" in summary
+    finally:
+        repair_module.MAX_SELF_INTERSECTIONS = old
+
+
+def test_too_many_overlapping_triangles_to_check_is_refused(monkeypatch):
+    import core.self_intersection as si
+
+    v, t = icosphere(1.0, 3)
+    monkeypatch.setattr(si, "MAX_CANDIDATES", 100)
+    with pytest.raises(SurfaceError, match="could not be checked for self-intersections: its triangles overlap too"):
+        repaired_surface(v, t)
