@@ -1226,6 +1226,9 @@ def analysis_depth_on_grid():
     expect_equal(matching.pairs.shape[0], 3 * n * n * (n - 1), "grid interior faces")
 
 
+_ICONS = set(bpy.types.UILayout.bl_rna.functions["operator"].parameters["icon"].enum_items.keys())
+
+
 class RecordingLayout:
     """Stands in for ``UILayout`` when calling panel ``draw`` headless; checks every property."""
 
@@ -1238,6 +1241,8 @@ class RecordingLayout:
 
         def method(*args, **kwargs):
             self.log.append((name, args, kwargs))
+            if "icon" in kwargs:  # a wrong icon name raises in a real draw
+                expect(kwargs["icon"] in _ICONS, f"panel uses unknown icon {kwargs['icon']!r}")
             if name == "prop":
                 data, key = args[0], args[1]
                 if key.startswith('["'):
