@@ -502,11 +502,7 @@ def finish_now_keeps_the_best_mesh():
     expect(cage.hexmesh.report()["final"]["finished_early"] is True, "cage report lost finished_early")
     expect(len(cage.data.polygons) > 0, "finished cage is empty")
     bpy.context.view_layer.objects.active = cage
-    log = []
-    holder = type("PanelSelf", (), {})()
-    holder.layout = RecordingLayout(log)
-    bpy.types.VIEW3D_PT_hexmesh_result.draw(holder, bpy.context)
-    labels = [c[2].get("text", "") for c in log if c[0] == "label"]
+    labels = panel_labels(drawn(bpy.types.VIEW3D_PT_hexmesh_result))
     expect(any(t.startswith("Finished early on request") for t in labels), f"no finished-early line: {labels}")
     cage, report = api.mesh_object(src, resolution=20, quality_target=0.99, finish=lambda: True)
     expect(report["final"]["finished_early"] and report["final"]["optimisation"]["stop_reason"] == "finished on request",
@@ -514,22 +510,27 @@ def finish_now_keeps_the_best_mesh():
     expect(report["min_sj"] > 0, f"finished at once, yet inverted: {report['min_sj']}")
 
 
+def _selected_primitives(*kinds):
+    """A new scene with one primitive per kind (``bpy.ops.mesh.primitive_<kind>_add``) 3 units
+    apart, all selected, the first active; returns the objects."""
+    reset()
+    objects = []
+    for k, kind in enumerate(kinds):
+        getattr(bpy.ops.mesh, f"primitive_{kind}_add")(location=(3 * k, 0, 0))
+        objects.append(bpy.context.active_object)
+    for obj in objects:
+        obj.select_set(True)
+    bpy.context.view_layer.objects.active = objects[0]
+    return objects
+
+
 @check
 def generate_meshes_every_selected_object():
     """Generate with several objects selected meshes each (the active one first); one that fails
     is a warning and changes nothing, the others still get their cages; a cage stands for its
     source; nothing meshable at all is an error naming each."""
-    reset()
-    bpy.ops.mesh.primitive_uv_sphere_add(location=(0, 0, 0))
-    first = bpy.context.active_object
-    bpy.ops.mesh.primitive_uv_sphere_add(location=(3, 0, 0))
-    second = bpy.context.active_object
-    bpy.ops.mesh.primitive_grid_add(location=(6, 0, 0))
-    grid = bpy.context.active_object
+    first, second, grid = _selected_primitives("uv_sphere", "uv_sphere", "grid")
     grid_snapshot = object_snapshot(grid)
-    for obj in (first, second, grid):
-        obj.select_set(True)
-    bpy.context.view_layer.objects.active = first
     expect_equal(bpy.ops.hexmesh.generate(stage="dual", resolution=6), {"FINISHED"}, "batch generate")
     cages = sorted(o.name for o in bpy.data.objects if o.hexmesh.is_cage)
     expect_equal(cages, ["Sphere.001_hex", "Sphere_hex"], "a cage per meshable object")
@@ -580,17 +581,8 @@ class _FakeOperator:
 def generate_batch_modal_steps():
     """The modal Generate's steps on several objects, as its timer would run them: each job's
     outcome starts the next object's job; a failing object is a warning; the cages are made."""
-    reset()
     operators = mod("hexmesh_addon.operators")
-    bpy.ops.mesh.primitive_uv_sphere_add(location=(0, 0, 0))
-    first = bpy.context.active_object
-    bpy.ops.mesh.primitive_grid_add(location=(3, 0, 0))
-    grid = bpy.context.active_object
-    bpy.ops.mesh.primitive_uv_sphere_add(location=(6, 0, 0))
-    last = bpy.context.active_object
-    for obj in (first, grid, last):
-        obj.select_set(True)
-    bpy.context.view_layer.objects.active = first
+    first, grid, last = _selected_primitives("uv_sphere", "grid", "uv_sphere")
     op = _FakeOperator(operators.HEXMESH_OT_generate)
     op._start_batch(op._sources(bpy.context))
     expect_equal(op._queue, [first.name, grid.name, last.name], "batch order: the active object first")
@@ -779,19 +771,15 @@ def edited_cage_is_measured_again():
     cage_format = mod("hexmesh_addon.cage")
     expect_equal(cage_format.moved_node_count(cage.data), len(moved), "every node moved")
 
-    def panel_labels():
+    def quality_labels():
         bpy.context.view_layer.update()  # runs the depsgraph handlers, as a redraw would follow
-        log = []
-        holder = type("PanelSelf", (), {})()
-        holder.layout = RecordingLayout(log)
-        bpy.types.VIEW3D_PT_hexmesh_result.draw(holder, bpy.context)
-        return [c[2].get("text", "") for c in log if c[0] == "label"]
+        return panel_labels(drawn(bpy.types.VIEW3D_PT_hexmesh_result))
 
-    expect(f"{len(moved):,} nodes moved since measured: press Update Quality" in panel_labels(),
+    expect(f"{len(moved):,} nodes moved since measured: press Update Quality" in quality_labels(),
            "the panel says the quality is stale")
     expect_equal(bpy.ops.hexmesh.update_quality(), {"FINISHED"}, "update_quality")
     expect_equal(cage_format.moved_node_count(cage.data), 0, "measured positions stored")
-    labels = panel_labels()
+    labels = quality_labels()
     expect(not any("moved since measured" in t for t in labels) and "Measured again after editing by hand" in labels,
            f"panel after Update Quality: {labels}")
     expect_arrays(api.read_cage(cage)[0], moved, "Update Quality kept the moved positions")
@@ -859,11 +847,8 @@ def optimise_cage_after_editing():
     boundary = np.unique(topology.boundary_quads(hexes)[0])
     expect(distance.closest_points(points[boundary])[0].max() < 1e-6, "boundary nodes back on the surface")
     expect(not np.array_equal(points, moved), "nodes moved")
-    log = []
-    holder = type("PanelSelf", (), {})()
-    holder.layout = RecordingLayout(log)
-    bpy.types.VIEW3D_PT_hexmesh_result.draw(holder, bpy.context)
-    labels = [c[2].get("text", "") for c in log if c[0] == "label"]
+    log = drawn(bpy.types.VIEW3D_PT_hexmesh_result)
+    labels = panel_labels(log)
     expect(any(t.startswith("Optimised again: min SJ -") for t in labels), f"no optimised-again line: {labels}")
     ops = [c[1][0] for c in log if c[0] == "operator"]
     expect("hexmesh.update_quality" in ops and ops.count("hexmesh.reoptimize") == 3, f"panel buttons {ops}")
@@ -1224,6 +1209,19 @@ def analysis_depth_on_grid():
     matching = analysis.match_faces(hexes)
     expect_equal(int(matching.boundary.sum()), 6 * n * n, "grid boundary faces")
     expect_equal(matching.pairs.shape[0], 3 * n * n * (n - 1), "grid interior faces")
+
+
+def drawn(panel):
+    """The calls a panel's ``draw`` makes on the stand-in layout (:class:`RecordingLayout`)."""
+    log = []
+    holder = type("PanelSelf", (), {})()
+    holder.layout = RecordingLayout(log)
+    panel.draw(holder, bpy.context)
+    return log
+
+
+def panel_labels(log):
+    return [c[2].get("text", "") for c in log if c[0] == "label"]
 
 
 _ICONS = set(bpy.types.UILayout.bl_rna.functions["operator"].parameters["icon"].enum_items.keys())
