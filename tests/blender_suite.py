@@ -1180,6 +1180,22 @@ def cli_command():
     expect_equal(cli.run([src, "-o", str(TMP / "y.vtk"), "--report", str(report_path), "-q"]), 1, "existing report without --force")
     expect_equal(cli.run([src, "-o", str(TMP / "y.vtk"), "--msh-version", "3"]), 2, "bad --msh-version is a usage error")
     expect(not (TMP / "y.vtk").exists(), "nothing written after an error")
+    # optimize: an existing hex mesh's nodes again (a final mesh of the sphere, its nodes shaken)
+    final = core_result(*mod("core.exchange").read_surface_arrays(src), resolution=8, time_budget=2.0)
+    shaken = str(TMP / "ico_shaken.vtu")
+    rng = np.random.default_rng(0)
+    mod("core.exchange").write_hex_mesh(shaken, final.points + rng.normal(scale=0.02, size=final.points.shape),
+                                        final.hexes)
+    fixed = str(TMP / "ico_fixed.vtu")
+    code = cli.run(["optimize", shaken, "--surface", src, "-o", fixed, "--time-budget", "3", "-q"])
+    expect_equal(code, 0, "optimize exit code")
+    p2, h2, _ = mod("core.exchange").read_hex_mesh(fixed)
+    expect_arrays(h2, final.hexes, "optimize keeps the connectivity")
+    sj_shaken = mod("core.quality").scaled_jacobian(mod("core.exchange").read_hex_mesh(shaken)[0], final.hexes)
+    expect(mod("core.quality").scaled_jacobian(p2, h2).min() > max(0.0, sj_shaken.min()), "optimize improves it")
+    expect_equal(counts(), before, "optimize must not touch the scene")
+    expect_equal(cli.run(["optimize", shaken, "-o", fixed, "-q"]), 1, "optimize: existing output without --force")
+    expect_equal(cli.run(["optimize", shaken]), 2, "optimize: missing -o is a usage error")
 
 
 def _abaqus_nodes_and_elements(text):
