@@ -164,8 +164,8 @@ class VIEW3D_PT_hexmesh_inspect(_HexMeshPanel, bpy.types.Panel):
         op.threshold = float(mod[input_identifier(mod, "Threshold")])
 
 
-#: bumped by :func:`_note_geometry_updates` on every depsgraph update that changed geometry;
-#: the moved-node counts below are recomputed only after such an update
+#: bumped by :func:`_note_geometry_updates` on every depsgraph update that changed a cage's
+#: geometry; the moved-node counts below are recomputed only after such an update
 _geometry_generation = [0]
 _moved_cache = {}
 
@@ -173,7 +173,11 @@ _moved_cache = {}
 @persistent
 def _note_geometry_updates(scene, depsgraph):
     for update in depsgraph.updates:
-        if update.is_updated_geometry:
+        if not update.is_updated_geometry:
+            continue
+        block = getattr(update.id, "original", update.id)
+        mesh = block.data if isinstance(block, bpy.types.Object) and block.type == "MESH" else block
+        if isinstance(mesh, bpy.types.Mesh) and cage_format.is_cage_mesh(mesh):  # other objects: no recount
             _geometry_generation[0] += 1
             return
 
