@@ -3,7 +3,8 @@
 Modules, one job each:
 
 * :mod:`.properties` - scene settings, cage links (``object.hexmesh``), job state
-* :mod:`.operators` - ``hexmesh.generate`` (modal worker / synchronous), cancel, finish now, inspect, update quality, optimise cage (modal / synchronous), export
+* :mod:`.operators` - ``hexmesh.generate`` (modal worker / synchronous), cancel, finish now, inspect, export
+* :mod:`.fix_operators` - the fix step: update quality, optimise cage (modal / synchronous)
 * :mod:`.io_operators` - File > Export (hex mesh, every core format) / Import (surface, hex mesh)
 * :mod:`.ui` - the View3D sidebar panel "Hex Mesh"
 * :mod:`.worker` - the meshing and cage optimisation jobs (numpy only, run in a thread)
@@ -15,7 +16,7 @@ Modules, one job each:
 * :mod:`.cli_command` - ``blender --command hexmesh INPUT -o OUTPUT``
 """
 
-_MODULES = ("properties", "operators", "io_operators", "ui", "cli_command")
+_MODULES = ("properties", "operators", "fix_operators", "io_operators", "ui", "cli_command")
 
 
 def _modules():

@@ -208,8 +208,8 @@ def compare_cage_with_core(cage, result):
 @check
 def registration():
     expect(hasattr(bpy.ops.hexmesh, "generate"), "hexmesh.generate is not registered")
-    for op in ("generate", "cancel", "add_cut_plane", "select_hexes", "add_inspector", "show_quality", "export",
-               "export_hex", "import_raw", "import_hex"):
+    for op in ("generate", "cancel", "finish_now", "add_cut_plane", "select_hexes", "add_inspector", "show_quality",
+               "export", "export_hex", "import_raw", "import_hex", "update_quality", "reoptimize"):
         expect(hasattr(bpy.types, "HEXMESH_OT_" + op), f"operator {op} missing")
     expect(hasattr(bpy.types, "VIEW3D_PT_hexmesh"), "panel missing")
     expect(hasattr(bpy.types.Scene, "hexmesh") and hasattr(bpy.types.Object, "hexmesh"), "properties missing")
@@ -905,7 +905,7 @@ def optimise_cage_after_editing():
     _move_nodes(cage, seed=11, scale=0.01)
     job = api.reoptimize_job(cage, time_budget=2.0).start()  # the modal operator's thread and outcome
     expect(job.wait(120) and job.result is not None, f"threaded job: {job.error}")
-    op = _FakeOperator(mod("hexmesh_addon.operators").HEXMESH_OT_reoptimize)
+    op = _FakeOperator(mod("hexmesh_addon.fix_operators").HEXMESH_OT_reoptimize)
     op._cage_name = cage.name
     expect_equal(op._outcome(bpy.context, job), {"FINISHED"}, "modal outcome")
     expect(any(level == "INFO" and "nodes moved" in text for level, text in op.reports), f"reports {op.reports}")
@@ -1399,6 +1399,25 @@ def render_quality_colors(write_docs=False):
 
 
 # ---------------------------------------------------------------------------------------------
+
+
+@check
+def disable_and_enable_again():
+    """Disabling the add-on removes every operator, panel and handler it added (the fix step's
+    included); enabling it again brings them back."""
+    import addon_utils
+
+    ui = mod("hexmesh_addon.ui")
+    handler = ui._note_geometry_updates
+    expect(handler in bpy.app.handlers.depsgraph_update_post, "geometry handler not installed")
+    addon_utils.disable(PACKAGE)
+    try:
+        for name in ("HEXMESH_OT_generate", "HEXMESH_OT_update_quality", "HEXMESH_OT_reoptimize", "VIEW3D_PT_hexmesh"):
+            expect(not hasattr(bpy.types, name), f"{name} still registered after disabling")
+        expect(handler not in bpy.app.handlers.depsgraph_update_post, "geometry handler left behind")
+    finally:
+        addon_utils.enable(PACKAGE)
+    expect(hasattr(bpy.types, "HEXMESH_OT_reoptimize"), "not registered again after enabling")
 
 
 def main(argv=None):
