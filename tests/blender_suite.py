@@ -1402,6 +1402,29 @@ def render_quality_colors(write_docs=False):
 
 
 @check
+def optimise_a_moved_cage_object():
+    """A cage object moved and rotated after meshing: Optimise Cage works in world space (the
+    boundary on the source's surface there) and writes local positions back; the object's
+    transform is kept."""
+    src, cage = _shaken_cage(resolution=8)
+    api = mod("hexmesh_addon.api")
+    cage.location = (0.5, -0.25, 0.0)
+    cage.rotation_euler = (0.0, 0.0, 0.3)
+    bpy.context.view_layer.update()
+    matrix = np.array(cage.matrix_world)
+    _move_nodes(cage, seed=5, scale=0.01)
+    bpy.context.view_layer.objects.active = cage
+    expect_equal(bpy.ops.hexmesh.reoptimize(), {"FINISHED"}, "reoptimize a moved cage")
+    expect_arrays(np.array(cage.matrix_world), matrix, "transform kept")
+    points, hexes, cell_data = api.read_cage(cage)  # world space
+    expect(cell_data["scaled_jacobian"].min() > 0, "valid")
+    vertices, triangles = independent_world_triangles(src)
+    distance = mod("core.distance").TriangleSurfaceDistance(vertices, triangles)
+    boundary = np.unique(mod("core.topology").boundary_quads(hexes)[0])
+    expect(distance.closest_points(points[boundary])[0].max() < 1e-5, "world boundary on the source's surface")
+
+
+@check
 def disable_and_enable_again():
     """Disabling the add-on removes every operator, panel and handler it added (the fix step's
     included); enabling it again brings them back."""
