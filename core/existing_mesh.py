@@ -26,7 +26,7 @@ import numpy as np
 from .errors import CancelledError, MeshError, SurfaceError
 from .final import AIM_SJ_FLOOR
 from .fit_refinement import surface_diagonal
-from .hausdorff import two_sided_distances
+from .hausdorff import deviation_summary, two_sided_distances
 from .optimize import OptimizeOptions, optimize_mesh
 from .pipeline import HexMeshResult, _repaired
 from .quality import quality_summary, scaled_jacobian
@@ -51,7 +51,8 @@ FAR_FROM_SURFACE_REL = 0.05
 
 
 def validated_mesh(points, hexes):
-    """``(points (V, 3) float64 copy, hexes (H, 8) int64)`` of a hex mesh to optimise; raises
+    """``(points (V, 3) float64 copy, hexes (H, 8) int64, sj (H,))`` of a hex mesh to optimise
+    (``sj``: the scaled Jacobian of each hex as given); raises
     :class:`~.errors.MeshError` saying what is wrong (shape, non-finite coordinates, node
     indices out of range, a hex with a repeated node, a face of more than two hexes or of two
     with the same orientation, a boundary edge not in exactly two boundary quads, most hexes
@@ -85,7 +86,8 @@ def validated_mesh(points, hexes):
     if c.n_non_manifold_boundary_edges:
         raise MeshError(f"{c.n_non_manifold_boundary_edges} boundary edges are not in exactly two boundary "
                         "quads: the boundary is not a closed surface")
-    inverted = int(np.count_nonzero(scaled_jacobian(p, h) <= 0))
+    sj = scaled_jacobian(p, h)
+    inverted = int(np.count_nonzero(sj <= 0))
     if 2 * inverted > h.shape[0]:
         mirrored = int(np.count_nonzero(scaled_jacobian(p, h[:, MIRRORED_ORDER]) <= 0))
         if 4 * mirrored < inverted:  # mirrored, most are fine: not merely a mesh tangled all over
@@ -93,7 +95,7 @@ def validated_mesh(points, hexes):
                 f"{inverted} of {h.shape[0]} hexes are inverted in the node order given and {mirrored} in the "
                 "mirrored one: the hexes use the other node order (VTK_HEXAHEDRON: nodes 0-3 the bottom quad "
                 "counter-clockwise seen from the top, 4-7 the top quad above them); swap nodes 0-3 with 4-7")
-    return p, h
+    return p, h, sj
 
 
 def boundary_surface(points, hexes):
@@ -175,7 +177,7 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
             progress(stage, float(fraction), message)
 
     step("check", 0.0, "checking the hex mesh and the surface")
-    p0, hexes = validated_mesh(points, hexes)
+    p0, hexes, sj_before = validated_mesh(points, hexes)
     movable = _movable_mask(movable, p0.shape[0])
     own_boundary = surface is None
     if own_boundary:
@@ -194,7 +196,6 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
     quads, _ = boundary_quads(hexes)
     on_surface = np.zeros(p0.shape[0], dtype=bool)
     on_surface[quads.ravel()] = True
-    sj_before = scaled_jacobian(p0, hexes)
 
     step("project", 0.0, "putting the boundary nodes on the surface")
     p = p0.copy()
@@ -236,8 +237,7 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
 
     step("deviation", 0.0, "distance between the boundary and the surface")
     _, both, _ = two_sided_distances(p, hexes, surface.vertices, surface.triangles, dist)
-    deviation = {"max": float(both.max()), "max_rel": float(both.max()) / diagonal,
-                 "mean_rel": float(both.mean()) / diagonal, "bound_rel": settings.max_deviation}
+    deviation = deviation_summary(both, diagonal, settings.max_deviation)
     step("report", 0.0, "measuring quality")
     sj = scaled_jacobian(p, hexes)
     moved = np.linalg.norm(p - p0, axis=1)

@@ -92,6 +92,7 @@ from .distance import TriangleSurfaceDistance
 from .dual import Q_PER_GRID, build_dual
 from .errors import SurfaceError
 from .fit_refinement import deviation_samples, far_leaves, surface_diagonal
+from .hausdorff import deviation_summary
 from .octree import split_leaves
 from .optimize import STOP_HANDED_OVER, OptimizeOptions, optimize_mesh
 from .quality import scaled_jacobian
@@ -237,12 +238,9 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
         runner.extra.setdefault("warnings", []).append(_rescue_warning(rescue, surface_diagonal(surface)))
     if settings.max_deviation > 0:  # usually measured already by the fit rule
         runner.step("deviation", 0.0, "deviation...")
-        worst, _, dists = _deviation(best)
+        _, _, dists = _deviation(best)
         runner.step("deviation", 1.0, "deviation done")
-        diagonal = surface_diagonal(surface)
-        final_report["deviation"] = {"max": worst, "max_rel": worst / diagonal,
-                                     "mean_rel": float(dists.mean()) / diagonal if dists.size else 0.0,
-                                     "bound_rel": settings.max_deviation}
+        final_report["deviation"] = deviation_summary(dists, surface_diagonal(surface), settings.max_deviation)
     solid = _hex_solids(best)
     final_report["hexes_per_solid"] = np.bincount(solid, minlength=context.n_solids).tolist()
     share = (mesh_volumes(best.points, best.hexes, solid, context.n_solids)

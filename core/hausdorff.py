@@ -66,3 +66,13 @@ def hausdorff(points, hexes, surface_vertices, surface_triangles, surface_index=
     out["max_rel"] = out["max"] / diag
     out["mean_rel"] = out["mean"] / diag
     return out
+
+
+def deviation_summary(distances, diagonal, bound_rel):
+    """The ``deviation`` report of a mesh (the final stage's, :func:`core.reoptimize`'s, a
+    cage's): ``max`` (input units) of the two-sided ``distances`` (:func:`two_sided_distances`),
+    ``max_rel`` and ``mean_rel`` (shares of the surface's bounding-box ``diagonal``) and
+    ``bound_rel`` (the ``max_deviation`` it is compared with)."""
+    worst = float(distances.max()) if distances.size else 0.0
+    return {"max": worst, "max_rel": worst / diagonal,
+            "mean_rel": float(distances.mean()) / diagonal if distances.size else 0.0, "bound_rel": bound_rel}

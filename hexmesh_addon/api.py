@@ -453,16 +453,14 @@ def _with_deviation(report, deviation):
 def _deviation_from_source(cage, points, hexes, bound_rel):
     """The two-sided deviation of the cage's boundary from its source's surface (world space),
     as the final stage reports it; None when the cage has no source."""
-    from ..core.hausdorff import two_sided_distances
+    from ..core.hausdorff import deviation_summary, two_sided_distances
 
     source = cage.hexmesh.source
     if source is None:
         return None
     vertices, triangles = surface_arrays(source)
     _, distances, _ = two_sided_distances(points, hexes, vertices, triangles)
-    diagonal = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
-    return {"max": float(distances.max()), "max_rel": float(distances.max()) / diagonal,
-            "mean_rel": float(distances.mean()) / diagonal, "bound_rel": bound_rel}
+    return deviation_summary(distances, float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))), bound_rel)
 
 
 def update_cage_quality(obj):
