@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from .errors import CancelledError, MeshError, SurfaceError
-from .final import AIM_SJ_FLOOR
+from .final import AIM_SJ_FLOOR, closest_point_and_normal, closest_point_projector
 from .fit_refinement import surface_diagonal
 from .hausdorff import deviation_summary, two_sided_distances
 from .optimize import OptimizeOptions, optimize_mesh
@@ -206,11 +206,7 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
         projection = float(far.max())
         p[put] = closest
     fixed = ~movable
-    tri_normals = surface.triangle_normals
-
-    def closest_with_normal(q):
-        _, cp, tri, _ = dist.closest_points(q)
-        return cp, tri_normals[tri]
+    project = closest_point_projector(dist)
 
     # the hexes that can change, alone: the optimiser's minimum, progress and target are theirs
     nodes, part = _movable_part(hexes, movable)
@@ -221,18 +217,18 @@ def reoptimize(points, hexes, surface, settings: Settings | None = None, movable
     step("untangle", 0.0, "untangling inverted hexes")
     untangle_report = None
     if few:
-        q, untangle_report = untangle_rounds(q, part, on_surface[nodes], closest_with_normal, fixed=fixed[nodes],
-                                             cancel=cancel)
+        q, untangle_report = untangle_rounds(q, part, on_surface[nodes],
+                                             closest_point_and_normal(dist, surface.triangle_normals),
+                                             fixed=fixed[nodes], cancel=cancel)
     options = OptimizeOptions(target_sj=max(settings.quality_target, AIM_SJ_FLOOR), stop_sj=settings.quality_target,
                               time_budget=settings.time_budget, seed=settings.seed)
     step("optimise", 0.0, "optimising")
-    q, opt_report = optimize_mesh(q, part, on_surface[nodes], lambda x: dist.closest_points(x)[1], options,
+    q, opt_report = optimize_mesh(q, part, on_surface[nodes], project, options,
                                   fixed=fixed[nodes], progress=lambda f, m: step("optimise", f, m), cancel=cancel,
                                   finish=finish)
     rescue = None
-    if int(np.count_nonzero(scaled_jacobian(q, part) <= 0)) <= MAX_UNTANGLED_HEXES:
-        q, rescue = untangle_off_surface(q, part, on_surface[nodes], lambda x: dist.closest_points(x)[1],
-                                         fixed=fixed[nodes], cancel=cancel)
+    if opt_report["n_inverted_after"] <= MAX_UNTANGLED_HEXES:
+        q, rescue = untangle_off_surface(q, part, on_surface[nodes], project, fixed=fixed[nodes], cancel=cancel)
     p[nodes] = q
 
     step("deviation", 0.0, "distance between the boundary and the surface")

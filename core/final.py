@@ -286,7 +286,7 @@ def _rescued(best):
     n_core_points = best.core_node_dual.shape[0]
     surface_nodes = np.arange(best.points.shape[0]) >= n_core_points
     points, report = untangle_off_surface(best.points, best.hexes, surface_nodes,
-                                          _closest_point_projector(best.context.dist))
+                                          closest_point_projector(best.context.dist))
     if report is None or not report["accepted"]:
         return best, report
     return replace(best, points=points, sj=scaled_jacobian(points, best.hexes), deviation=None), report
@@ -702,9 +702,21 @@ class _Layered:
     core_known: np.ndarray | None = None  # warm: (core points,) bool, placed from the warm attempt
 
 
-def _closest_point_projector(dist):
-    """``p (n, 3) -> (n, 3)`` closest points on the surface of ``dist``."""
+def closest_point_projector(dist):
+    """``p (n, 3) -> (n, 3)`` closest points on the surface of ``dist`` (a
+    :class:`.distance.TriangleSurfaceDistance`): the optimiser's ``project``."""
     return lambda p: dist.closest_points(p)[1]
+
+
+def closest_point_and_normal(dist, triangle_normals):
+    """``p (n, 3) -> (closest points (n, 3), unit normals (n, 3))`` on the surface of ``dist``,
+    the normal of the triangle each closest point lies on: the untangling's ``closest``."""
+
+    def closest(p):
+        _, cp, tri, _ = dist.closest_points(p)
+        return cp, triangle_normals[tri]
+
+    return closest
 
 
 def _core_with_layer(c: _Context, core_in, timed, warm=None) -> _Layered:
@@ -744,7 +756,7 @@ def _core_with_layer(c: _Context, core_in, timed, warm=None) -> _Layered:
     if warm is not None:
         core_points, core_known = _warm_core_points(warm, core_points, core_hexes, core_node_dual, points)
 
-    project = _closest_point_projector(dist)
+    project = closest_point_projector(dist)
     surface = c.surface
 
     def cast(origins, directions, t_max):
@@ -793,7 +805,7 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
             "raise the resolution to mesh them"
         )
 
-    project = _closest_point_projector(dist)
+    project = closest_point_projector(dist)
     surface = c.surface
     out_kind = np.concatenate([core_kind, np.full(layer.hexes.shape[0] - core_hexes.shape[0], KIND_BUFFER)])
     surface_quads = layer.hexes[layer.buffer_hexes][:, 4:]
@@ -802,12 +814,7 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
                         project)
     else:
         relaxed, surface_known = _warm_surface_points(warm, layer, core_node_dual)
-    tri_normals = surface.triangle_normals
-
-    def closest_with_normal(p):
-        _, cp, tri, _ = dist.closest_points(p)
-        return cp, tri_normals[tri]
-
+    closest_with_normal = closest_point_and_normal(dist, surface.triangle_normals)
     untangled, untangle_report = timed(
         "untangle", untangle_rounds, relaxed, layer.hexes, layer.surface_nodes, closest_with_normal, cancel=runner.cancel
     )

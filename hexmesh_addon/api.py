@@ -489,7 +489,7 @@ def update_cage_quality(obj):
     report["edited"] = True
     report_json = json.dumps(report, default=_json_default)
     cage_format.write_node_positions(cage.data, local)  # the doubles now are the measured positions
-    cage_format.write_quality(cage.data, sj, er, hex_centers(local, hexes))
+    cage_format.write_quality(cage.data, hexes, sj, er, hex_centers(local, hexes))
     cage.hexmesh.report_json = report_json
     return report
 
@@ -589,7 +589,7 @@ def finish_reoptimize(cage, job):
     report["edited"] = False
     report_json = json.dumps(report, default=_json_default)
     cage_format.write_node_positions(cage.data, arrays["local_points"])
-    cage_format.write_quality(cage.data, sj, arrays["edge_ratio"], arrays["hex_centers"])
+    cage_format.write_quality(cage.data, result.hexes, sj, arrays["edge_ratio"], arrays["hex_centers"])
     cage.hexmesh.report_json = report_json
     return report
 

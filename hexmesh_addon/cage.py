@@ -92,14 +92,22 @@ def new_cage_mesh(name, arrays):
     return mesh
 
 
-def cage_points(mesh):
-    """Node coordinates (V, 3) float64: the stored doubles, or the float32 position where moved."""
-    pos = transfer.positions(mesh).astype(np.float64)
+def _positions_and_doubles(mesh):
+    """``(position (V, 3) float32, stored doubles (V, 3) float64 or None when missing)``."""
+    pos = transfer.positions(mesh)
     try:
         bits = np.stack([transfer.get_attribute(mesh, name) for name in CO64_NAMES], axis=1)
     except KeyError:
+        return pos, None
+    return pos, np.ascontiguousarray(bits, dtype=np.int32).view(np.float64).reshape(-1, 3)
+
+
+def cage_points(mesh):
+    """Node coordinates (V, 3) float64: the stored doubles, or the float32 position where moved."""
+    pos, exact = _positions_and_doubles(mesh)
+    pos = pos.astype(np.float64)
+    if exact is None:
         return pos
-    exact = np.ascontiguousarray(bits, dtype=np.int32).view(np.float64).reshape(-1, 3)
     unchanged = np.all(exact.astype(np.float32).astype(np.float64) == pos, axis=1)
     return np.where(unchanged[:, None], exact, pos)
 
@@ -161,8 +169,9 @@ def write_node_positions(mesh, points):
     mesh.update()
 
 
-def write_quality(mesh, sj, edge_ratio, hex_centers):
-    """Rewrite the cage's per-hex quality attributes in place from per-hex arrays (H,):
+def write_quality(mesh, hexes, sj, edge_ratio, hex_centers):
+    """Rewrite the cage's per-hex quality attributes in place from the cage's ``hexes`` (H, 8)
+    (decoded, any node order per hex) and per-hex arrays (H,):
     ``scaled_jacobian``, ``edge_ratio``, ``hex_center`` ((H, 3), local coordinates) on the faces
     (found through ``hex_index``, so reordered faces get their own hex's value),
     ``scaled_jacobian_min`` on the points and the ``quality_color`` corners."""
@@ -175,7 +184,6 @@ def write_quality(mesh, sj, edge_ratio, hex_centers):
     transfer.set_attribute(mesh, "edge_ratio", "FLOAT", "FACE", np.asarray(edge_ratio, dtype=np.float32)[face_hex])
     transfer.set_attribute(mesh, "hex_center", "FLOAT_VECTOR", "FACE",
                            np.asarray(hex_centers, dtype=np.float32)[face_hex])
-    hexes = cage_hexes(mesh)
     transfer.set_attribute(mesh, "scaled_jacobian_min", "FLOAT", "POINT", point_min(hexes, sj, len(mesh.vertices)))
     colors = np.repeat(quality_colors(sj, srgb=True)[face_hex], loop_total, axis=0)
     transfer.set_attribute(mesh, COLOR_ATTRIBUTE, "BYTE_COLOR", "CORNER", colors)
@@ -188,13 +196,10 @@ def moved_nodes(mesh):
     """(V,) bool: the nodes moved since the cage's quality was measured, whose float32
     ``position`` differs from their stored double (rounded to float32). Generate, Update
     Quality and Optimise Cage store the doubles of the positions they measure."""
-    pos = transfer.positions(mesh)
-    try:
-        bits = np.stack([transfer.get_attribute(mesh, name) for name in CO64_NAMES], axis=1)
-    except KeyError:
+    pos, exact = _positions_and_doubles(mesh)
+    if exact is None:
         return np.zeros(pos.shape[0], dtype=bool)
-    exact = np.ascontiguousarray(bits, dtype=np.int32).view(np.float64).reshape(-1, 3).astype(np.float32)
-    return np.any(exact != pos, axis=1)
+    return np.any(exact.astype(np.float32) != pos, axis=1)
 
 
 def moved_node_count(mesh):
