@@ -26,12 +26,13 @@
      bound are split (with the notches they leave, as below) and the mesh rebuilt as for the
      spot refinement below; the attempts below then run on the refined mesh, and that branch
      is kept when it lowers the deviation at a cost of at most ``FIT_SJ_ALLOWANCE`` min SJ.
-     The deviation is measured on the finished mesh, not predicted: refining before the
-     optimisation where the buffer layer is too far (tried on eight) took the deviation there
-     from 0.52% to 0.40% of the diagonal, but the optimisation moved it back to 0.516%.
-     Measured: eight at default density 0.60% -> 0.41% (min SJ 0.672 -> 0.636, 3,736 -> 8,558
-     hexes), the bunny at the authors' count 0.71% -> 0.39% (0.612 -> 0.609, 22,954 -> 23,515
-     hexes);
+     Where the first optimisation's start already deviates, the refinement comes before it
+     (:func:`_fitted_start`) when that alone brings the start within the bound; the finished
+     mesh is still measured by this rule (on eight, refining before the optimisation once
+     took the deviation from 0.52% to 0.40%, and the optimisation moved it back to 0.516%).
+     Measured after the first optimisation: eight at default density 0.60% -> 0.41% (min SJ
+     0.672 -> 0.636, 3,736 -> 8,558 hexes), the bunny at the authors' count 0.71% -> 0.39%
+     (0.612 -> 0.609, 22,954 -> 23,515 hexes); now both are refined first;
    * the quality attempts below, the better mesh (min SJ, and within the deviation bound when
      the previous one was) kept:
 
@@ -212,7 +213,9 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
     tri_shell, shell_solid = solid_of_shell(surface.vertices, surface.triangles)
     context = _Context(surface, octree, _grid_q(octree, points), points, hexes, kind, d, dist, tri_shell,
                        shell_solid, settings, runner, exact)
-    best = _mesh_from_core(context, cleared, settings.time_budget, runner.timed, "optimise", hand_over=MAX_REFINEMENTS > 0)
+    start, fit_first = _fitted_start(context, cleared, runner)
+    context, cleared = start.context, start.core_in
+    best = _optimised(start, settings.time_budget, runner.timed, "optimise", hand_over=MAX_REFINEMENTS > 0)
     best, attempts, spent = _improve_from(best, best.optimisation["seconds"], top_level=True)
     best, attempts = _restarted(context, cleared, best, attempts, spent)
     best, rescue = _rescued(best)
@@ -225,6 +228,9 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
         "restriction": best.restriction,
         "untangle": best.untangle,
         "optimisation": best.optimisation,
+        # the octree refined before the first optimisation where its start deviated (None: it
+        # did not, or the bound is off)
+        "fit_first": fit_first,
         "attempts": attempts,
         # the optimisers' work seconds in all (of settings.time_budget; a run ends at the
         # first check past it), the restart's included
@@ -532,6 +538,82 @@ def _restarted(context, cleared, best, attempts, spent):
     return (second if kept else best), attempts
 
 
+def _fitted_start(c: _Context, cleared, runner):
+    """``(start, report)``: the first optimisation's start (:func:`_start_of`) for the cleared
+    dual hexes, on an octree refined first where that start deviates from the surface.
+
+    When the start's two-sided deviation (:func:`.fit_refinement.deviation_samples`, relaxed
+    and untangled nodes, input units) exceeds ``settings.max_deviation`` of the diagonal, the
+    leaves holding the samples beyond ``FIT_MARGIN`` of the bound are split (with their
+    notches) and the start rebuilt on that octree, as the fit refinement after the
+    optimisation does (:func:`_improve`), but before any optimisation is spent on the coarser
+    mesh. The refined start is taken only when it is within the bound itself: a smooth part
+    finer than the cells (the bunny's ears, eight's fillets) then fits, while at sharp edges
+    and corners a refinement only rounds them off more finely (a rotated cube at resolution
+    10 / 20 / 40: 10.7 / 4.7 / 2.4% of the diagonal before, 4.7 / 2.6 / 0.86% after), so
+    there the fit rule after the optimisation weighs the quality it costs against the
+    unrefined mesh (``FIT_SJ_ALLOWANCE``). Nor is it taken with more hexes than
+    ``target_hexes`` allows (``TARGET_HEXES_SLACK``), or when asked to finish while it is
+    rebuilt. The finished mesh is measured again by the rule after the optimisation.
+
+    Measured (session 28, both tables' 28 runs): the five runs whose finished first mesh
+    needed a fit refinement (eight and fertility at default density; bunny, fertility and
+    glass2 at the authors' counts) are exactly the five whose start exceeds the bound, each
+    refined start is within it (0.39-0.40%), and at the bunny's count the start's 109 leaves
+    hold all 80 of the finished mesh's. Against the fit refinement after the first
+    optimisation: eight 0.652 in 73 s -> 0.657 in 14 s, fertility 0.610 -> 0.624, glass2 at
+    its count 0.625 in 121 s -> 0.631 in 92 s, the bunny at its count 0.612 in 66 s -> 0.607
+    in 44 s (the other 23 runs unchanged). Progress stage ``fit_first``; its seconds count as
+    ``fit``, its measurements as ``deviation``.
+
+    ``report``: None when the start is within the bound (or the bound is 0), else
+    ``deviation_before`` and ``deviation_after`` (of the refined start; input units),
+    ``n_split_leaves``, ``n_hexes_before``, ``n_hexes_refined``, ``n_hexes`` (of the start
+    taken) and ``taken``."""
+    start = _start_of(c, cleared, runner.timed)
+    bound = c.settings.max_deviation * surface_diagonal(c.surface)
+    if bound <= 0:
+        return start, None
+    t0 = time.perf_counter()
+    samples, dists = deviation_samples(start.untangled, start.layered.layer.hexes, c.surface, c.dist)
+    worst = float(dists.max()) if dists.size else 0.0
+    leaves = np.zeros(0, np.int64)
+    if worst > bound:
+        leaves = fill_concave_notches(c.octree, far_leaves(c.octree, samples, dists, FIT_MARGIN * bound))
+    runner.add_seconds("deviation", time.perf_counter() - t0)
+    if worst <= bound:
+        return start, None
+    n_before = int(start.layered.layer.hexes.shape[0])
+    report = {"deviation_before": worst, "n_split_leaves": int(leaves.size), "n_hexes_before": n_before,
+              "n_hexes": n_before, "taken": False}
+    if not leaves.size:
+        return start, report
+    limit = None
+    if c.settings.target_hexes is not None:
+        limit = max((1 + TARGET_HEXES_SLACK) * c.settings.target_hexes, n_before)
+    timed = _untimed(runner, "fit_first")
+    t0 = time.perf_counter()
+    try:
+        context, core_in = _refined_context(c, leaves, timed)
+        refined = _start_of(context, core_in, timed, max_hexes=limit)
+    except _OverCount as over:
+        report["n_hexes_refined"] = over.n_hexes
+        return start, report
+    except _FinishedEarly:
+        return start, report
+    finally:
+        runner.add_seconds("fit", time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    after = deviation_samples(refined.untangled, refined.layered.layer.hexes, c.surface, c.dist)[1]
+    runner.add_seconds("deviation", time.perf_counter() - t0)
+    report.update(deviation_after=float(after.max()) if after.size else 0.0,
+                  n_hexes_refined=int(refined.layered.layer.hexes.shape[0]))
+    if report["deviation_after"] > bound:
+        return start, report
+    report.update(n_hexes=report["n_hexes_refined"], taken=True)
+    return refined, report
+
+
 def _deviation(attempt):
     """``(max, samples, distances)``: the two-sided deviation of ``attempt`` from the surface
     (:func:`.fit_refinement.deviation_samples`), input units; measured once per attempt, its
@@ -770,32 +852,81 @@ def _core_with_layer(c: _Context, core_in, timed, warm=None) -> _Layered:
 def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=None, hand_over=False,
                     max_hexes=None, best_sj=None):
     """Components, restriction, buffer layer (:func:`_core_with_layer`), relaxation,
-    untangling and optimisation of the dual hexes ``core_in`` (N,) bool; the optimiser gets
-    ``time_budget`` work seconds.
+    untangling (:func:`_start_of`) and optimisation (:func:`_optimised`) of the dual hexes
+    ``core_in`` (N,) bool; the optimiser gets ``time_budget`` work seconds.
+
+    ``max_hexes``: raise :class:`_OverCount` instead of optimising when the mesh with its
+    buffer layer has more hexes (the count is fixed once the layer is built). ``warm``,
+    ``hand_over``, ``best_sj``: see :func:`_optimised`.
+    """
+    start = _start_of(c, core_in, timed, warm, max_hexes)
+    return _optimised(start, time_budget, timed, opt_stage, hand_over=hand_over, best_sj=best_sj)
+
+
+@dataclass
+class _Start:
+    """A mesh ready for the optimiser: core and buffer layer (:class:`_Layered`) of the dual
+    hexes ``core_in`` of ``context``, relaxed (or placed warm) and untangled, input units."""
+
+    context: _Context
+    core_in: np.ndarray
+    layered: _Layered
+    points: np.ndarray  # after relaxation (or the warm placement), before untangling
+    untangled: np.ndarray
+    untangle_report: dict
+    warm: object = None  # the :class:`_Attempt` the nodes were placed from, or None
+    surface_known: np.ndarray | None = None  # warm: (S,) bool surface nodes placed from it
+
+
+def _start_of(c: _Context, core_in, timed, warm=None, max_hexes=None) -> _Start:
+    """The optimiser's start for the dual hexes ``core_in`` (N,) bool: :func:`_core_with_layer`,
+    then the Laplacian relaxation of the outer layers (cold) or the warm placement (``warm``:
+    see :func:`_optimised`), then the untangling. Raises :class:`_OverCount` when the mesh has
+    more than ``max_hexes`` hexes."""
+    layered = _core_with_layer(c, core_in, timed, warm)
+    layer = layered.layer
+    if max_hexes is not None and layer.hexes.shape[0] > max_hexes:
+        raise _OverCount(layer.hexes.shape[0])
+    project = closest_point_projector(c.dist)
+    surface_known = None
+    if warm is None:
+        surface_quads = layer.hexes[layer.buffer_hexes][:, 4:]
+        relaxed = timed("relax", relax_outer_layers, layer.points, layer.hexes, layer.surface_nodes, surface_quads,
+                        project)
+    else:
+        relaxed, surface_known = _warm_surface_points(warm, layer, layered.core_node_dual)
+    closest_with_normal = closest_point_and_normal(c.dist, c.surface.triangle_normals)
+    untangled, untangle_report = timed(
+        "untangle", untangle_rounds, relaxed, layer.hexes, layer.surface_nodes, closest_with_normal,
+        cancel=c.runner.cancel
+    )
+    return _Start(c, np.asarray(core_in, dtype=bool), layered, relaxed, untangled, untangle_report, warm,
+                  surface_known)
+
+
+def _optimised(start: _Start, time_budget, timed, opt_stage, hand_over=False, best_sj=None) -> _Attempt:
+    """Jacobian-controlled optimisation (:func:`.optimize.optimize_mesh`) of ``start`` with
+    ``time_budget`` work seconds; returns the finished :class:`_Attempt`.
 
     ``hand_over``: the optimiser stops after a polish cycle that leaves low spots across a
     level change of the octree (stop reason ``"handed over"``) while at least
     ``RECUT_MIN_SHARE`` of the whole budget and ``REFINE_WORK_PER_HEX`` per hex are left: an
     octree refinement there (:func:`_improve`) does more with it than further cycles.
 
-    ``warm``: a previous :class:`_Attempt` (a re-cut): nodes it had start where it left them
-    (see :func:`_warm_core_points`, :func:`_warm_surface_points`) and the relaxation is skipped (it would undo that optimisation).
-    The optimiser's sweeps then move only the nodes within ``SWEEP_RINGS`` hex rings of the
-    changed ones (new nodes, nodes without a warm position, nodes the untangling moved; none
-    changed: every node); its band sweeps and polish move every node.
-
-    ``max_hexes``: raise :class:`_OverCount` instead of optimising when the mesh with its
-    buffer layer has more hexes (the count is fixed once the layer is built).
+    ``start.warm``: a previous :class:`_Attempt` (a re-cut): nodes it had start where it left
+    them (see :func:`_warm_core_points`, :func:`_warm_surface_points`) and the relaxation is
+    skipped (it would undo that optimisation). The optimiser's sweeps then move only the nodes
+    within ``SWEEP_RINGS`` hex rings of the changed ones (new nodes, nodes without a warm
+    position, nodes the untangling moved; none changed: every node); its band sweeps and
+    polish move every node.
 
     ``best_sj``: the min SJ of the best mesh so far (an attempt's), named in the progress
     messages; default: ``warm``'s.
     """
+    c, warm, layered = start.context, start.warm, start.layered
     if best_sj is None and warm is not None:
         best_sj = float(warm.sj.min())
-    dist, runner = c.dist, c.runner
-    layered = _core_with_layer(c, core_in, timed, warm)
-    if max_hexes is not None and layered.layer.hexes.shape[0] > max_hexes:
-        raise _OverCount(layered.layer.hexes.shape[0])
+    runner = c.runner
     keep, solids, restrict_report = layered.keep, layered.solids, layered.restriction
     core_hexes, core_kind, core_node_dual, layer = (layered.core_hexes, layered.core_kind, layered.core_node_dual,
                                                     layered.layer)
@@ -805,24 +936,14 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
             "raise the resolution to mesh them"
         )
 
-    project = closest_point_projector(dist)
-    surface = c.surface
+    project = closest_point_projector(c.dist)
     out_kind = np.concatenate([core_kind, np.full(layer.hexes.shape[0] - core_hexes.shape[0], KIND_BUFFER)])
-    surface_quads = layer.hexes[layer.buffer_hexes][:, 4:]
-    if warm is None:
-        relaxed = timed("relax", relax_outer_layers, layer.points, layer.hexes, layer.surface_nodes, surface_quads,
-                        project)
-    else:
-        relaxed, surface_known = _warm_surface_points(warm, layer, core_node_dual)
-    closest_with_normal = closest_point_and_normal(dist, surface.triangle_normals)
-    untangled, untangle_report = timed(
-        "untangle", untangle_rounds, relaxed, layer.hexes, layer.surface_nodes, closest_with_normal, cancel=runner.cancel
-    )
+    relaxed, untangled, untangle_report = start.points, start.untangled, start.untangle_report
     options = OptimizeOptions(target_sj=max(c.settings.quality_target, AIM_SJ_FLOOR), stop_sj=c.settings.quality_target,
                               time_budget=time_budget, seed=c.settings.seed)
     sweep_nodes = None
     if warm is not None:
-        changed = np.concatenate([~layered.core_known, ~surface_known]) | np.any(untangled != relaxed, axis=1)
+        changed = np.concatenate([~layered.core_known, ~start.surface_known]) | np.any(untangled != relaxed, axis=1)
         if changed.any():
             sweep_nodes = grown_by_hex_rings(changed, layer.hexes, SWEEP_RINGS)
 
@@ -857,7 +978,7 @@ def _mesh_from_core(c: _Context, core_in, time_budget, timed, opt_stage, warm=No
         kind=out_kind,
         sj=scaled_jacobian(new_points, layer.hexes),
         n_core=int(core_hexes.shape[0]),
-        core_in=np.asarray(core_in, dtype=bool),
+        core_in=start.core_in,
         core_mask=keep,
         core_dual_index=np.flatnonzero(keep),
         quad_owner=layer.quad_owner,

@@ -149,7 +149,8 @@ def deviation_warnings(final_report: dict, settings: Settings) -> list:
     """A warning when the final mesh stays farther from the surface than
     ``settings.max_deviation``: ``final_report`` is ``report["final"]``; the deviation is
     two-sided, as a share of the surface's bounding-box diagonal. The advice follows what the
-    fit refinement did (its attempts in ``final_report["attempts"]``): none ran, or fewer than
+    fit refinement did (its attempts in ``final_report["attempts"]``, and ``fit_first``, the
+    one before the first optimisation, which counts in the number named): none ran, or fewer than
     allowed were kept, so a larger time budget lets it run (or the resolution); it ran as often
     as allowed, or was tried and not kept (it cost more quality than allowed), so only the
     resolution helps: sharp edges and corners are rounded off at the scale of the cells."""
@@ -174,7 +175,9 @@ def deviation_warnings(final_report: dict, settings: Settings) -> list:
         return [f"{head}: a fit refinement{reached} was not kept, it cost more quality than it gained; raise "
                 f"the resolution ({rounded})"]
     if kept >= MAX_FIT_REFINEMENTS:
-        return [f"{head} after {kept} fit refinements (the most a run makes); raise the resolution ({rounded})"]
+        first = bool((final_report.get("fit_first") or {}).get("taken"))  # one more, before optimising
+        return [f"{head} after {kept + first} fit refinements (the most a run makes); raise the resolution "
+                f"({rounded})"]
     return [f"{head}: raise the time budget (now {settings.time_budget:g} work seconds) so the fit refinement "
             f"can run{' again' if kept else ''}, or the resolution"]
 

@@ -32,6 +32,8 @@ _STAGE_WEIGHTS = (
     ("components", 0.02),
     ("restriction", 0.03),
     ("buffer_layer", 0.05),
+    # the octree refined for the fit before the first optimisation (when its start deviates)
+    ("fit_first", 0.03),
     ("optimise", 0.15),
     # the improvement attempts after the first optimisation, in the order they usually run
     # (a kind that runs again keeps the bar where it is: the bar never goes back)

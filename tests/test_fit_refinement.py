@@ -13,6 +13,7 @@ from core.frame import OctreeFrame
 from core.hausdorff import hausdorff
 from core.octree import build_octree_from_seeds
 from core.pipeline import generate
+from core.quality import scaled_jacobian
 from core.settings import Settings
 
 
@@ -143,15 +144,89 @@ def test_max_deviation_is_validated():
 
 @pytest.mark.slow
 def test_eight_at_default_density_fits_within_half_a_percent():
-    """eight at default density (3,736 hexes) deviates 0.60% of its diagonal from the surface
-    at the rounded rims of its flat faces; the fit refinement splits the leaves there and the
-    spot refinements lift the level changes it makes (0.414%, min SJ 0.636 with numpy 2.4 /
-    scipy 1.17; the authors' 0.61 at 25,264 hexes)."""
+    """eight at default density (3,736 hexes) deviates 0.63% of its diagonal from the surface
+    at the rounded rims of its flat faces already where the first optimisation would start; the
+    leaves there are split before it (44 leaves, 4,569 hexes) and the spot refinements lift
+    the level changes that makes (0.41%, min SJ 0.657 in 14 s, session 28; with the fit
+    refinement after the first optimisation it was 0.414%, 0.652 in 73 s; the authors' 0.61
+    at 25,264 hexes)."""
     surface = read_surface(SURFACES / "eight_tri.raw")
     result = generate(surface, Settings())
-    attempts = result.report["final"]["attempts"]
-    assert attempts[0]["kind"] == "fit" and attempts[0]["kept"], attempts
+    first = result.report["final"]["fit_first"]
+    assert first["taken"] and first["n_hexes"] > first["n_hexes_before"], first
     h = hausdorff(result.points, result.hexes, surface.vertices, surface.triangles)
     assert h["max_rel"] <= 0.005
     assert result.cell_data["scaled_jacobian"].min() >= 0.61
     assert result.report["max_edge_ratio"] <= 10 and result.report["p99_edge_ratio"] <= 4
+
+
+def _sphere_context(**settings):
+    from test_recut import _first_attempt
+
+    final, context, cleared, _ = _first_attempt()
+    return final, replace(context, settings=context.settings.with_(**settings)), cleared
+
+
+def test_a_start_beyond_the_bound_is_refined_before_the_first_optimisation():
+    """The first optimisation's start (relaxed, untangled) deviating more than the bound: its
+    far leaves are split first and the start rebuilt on the finer octree; within the bound, or
+    with the rule off, the start is the cleared dual mesh's own."""
+    final, context, cleared = _sphere_context(time_budget=30.0)
+    start = final._start_of(context, cleared, context.runner.timed)
+    surface = context.surface
+    before = deviation_samples(start.untangled, start.layered.layer.hexes, surface, context.dist)[1].max()
+    for max_deviation in (0.0, 1.01 * before / surface_diagonal(surface)):
+        _, c, _ = _sphere_context(max_deviation=max_deviation)
+        same, report = final._fitted_start(c, cleared, c.runner)
+        assert report is None and same.context is c
+        assert np.array_equal(same.untangled, start.untangled)
+    _, c, _ = _sphere_context(max_deviation=0.7 * before / surface_diagonal(surface))
+    refined, report = final._fitted_start(c, cleared, c.runner)
+    assert report["taken"] and np.isclose(report["deviation_before"], before) and report["n_split_leaves"] > 0
+    assert refined.context.octree.n_leaves > c.octree.n_leaves
+    assert report["n_hexes"] == refined.layered.layer.hexes.shape[0] > report["n_hexes_before"]
+    after = deviation_samples(refined.untangled, refined.layered.layer.hexes, surface, c.dist)[1].max()
+    assert np.isclose(report["deviation_after"], after) and after <= 0.7 * before
+    assert np.all(scaled_jacobian(refined.untangled, refined.layered.layer.hexes) > 0)
+    # a refined start still beyond the bound (as at sharp edges, which refinement only rounds
+    # off more finely) is not taken: the fit rule after the optimisation weighs its quality cost
+    outcomes = set()
+    for share in (0.5, 0.3, 0.1):
+        _, c, _ = _sphere_context(max_deviation=share * before / surface_diagonal(surface))
+        got, report = final._fitted_start(c, cleared, c.runner)
+        bound = share * before
+        assert report["taken"] == (report["deviation_after"] <= bound), (share, report)
+        assert (got.context is c) == (not report["taken"])
+        if not report["taken"]:
+            assert report["n_hexes"] == report["n_hexes_before"] < report["n_hexes_refined"]
+            assert np.array_equal(got.untangled, start.untangled)
+        outcomes.add(report["taken"])
+    assert False in outcomes
+    # a target count the refined start would exceed keeps the coarse start
+    n = report["n_hexes_before"]
+    _, c, _ = _sphere_context(max_deviation=0.7 * before / surface_diagonal(surface),
+                              target_hexes=int(n / (1 + final.TARGET_HEXES_SLACK)))
+    coarse, report = final._fitted_start(c, cleared, c.runner)
+    assert not report["taken"] and report["n_hexes"] == n and report["n_hexes_refined"] > n
+    assert coarse.context is c and np.array_equal(coarse.untangled, start.untangled)
+
+
+def test_a_run_whose_start_deviates_reports_the_refinement_first():
+    """End to end: the report's ``fit_first`` and a final mesh at least as close as the bound
+    asked (the post-optimisation rule measures the finished mesh again)."""
+    from core.samples import icosphere
+    from core.surface import Surface
+
+    v, t = icosphere(1.0, 3)
+    surface = Surface.from_arrays(v, t)
+    plain = generate(surface, Settings(resolution=10, time_budget=4.0, max_deviation=0.0))
+    h = hausdorff(plain.points, plain.hexes, surface.vertices, surface.triangles)
+    seen = []
+    result = generate(surface, Settings(resolution=10, time_budget=4.0, max_deviation=0.8 * h["max_rel"]),
+                      progress=lambda stage, f, m: seen.append(stage))
+    first = result.report["final"]["fit_first"]
+    assert first["taken"] and first["n_hexes"] > first["n_hexes_before"], first
+    assert result.report["n_leaves"] > plain.report["n_leaves"]
+    assert "fit_first" in seen and seen.index("fit_first") < seen.index("optimise")
+    assert result.report["final"]["deviation"]["max_rel"] < h["max_rel"]
+    assert plain.report["final"]["fit_first"] is None
