@@ -85,10 +85,15 @@ def test_a_movable_part_is_optimised_on_its_own_minimum(blob):
     shaken = result.points.copy()
     shaken[picked] = _noisy(result, scale=0.01, seed=2)[picked]
     corner, opposite = result.hexes[worst, 0], result.hexes[worst, 6]  # the worst hex, made worse: fixed
-    shaken[corner] += 0.3 * (shaken[opposite] - shaken[corner])
     part = movable[result.hexes].any(axis=1)
-    sj_rest = scaled_jacobian(shaken, result.hexes)[~part]
-    target = 0.6  # below what the part had, above the rest's minimum
+    target = min(0.6, sj0[part].min() - 0.01)  # below what the part had, above the rest's minimum
+    for pull in (0.3, 0.2, 0.1, 0.05):  # as far towards the opposite corner as keeps it valid
+        moved = shaken.copy()
+        moved[corner] += pull * (shaken[opposite] - shaken[corner])
+        sj_rest = scaled_jacobian(moved, result.hexes)[~part]
+        if 0 < sj_rest.min() < target:
+            break
+    shaken = moved
     assert 0 < sj_rest.min() < target < sj0[part].min() and not movable[corner]
     out = core.reoptimize(shaken, result.hexes, surface, Settings(quality_target=target), movable=movable)
     opt = out.report["reoptimize"]["optimisation"]
