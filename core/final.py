@@ -575,7 +575,8 @@ def _fitted_start(c: _Context, cleared, runner):
     if bound <= 0:
         return start, None
     t0 = time.perf_counter()
-    samples, dists = deviation_samples(start.untangled, start.layered.layer.hexes, c.surface, c.dist)
+    samples, dists = deviation_samples(start.untangled, start.layered.layer.hexes, c.surface, c.dist,
+                                       quads=start.boundary_quads)
     worst = float(dists.max()) if dists.size else 0.0
     leaves = np.zeros(0, np.int64)
     if worst > bound:
@@ -604,7 +605,8 @@ def _fitted_start(c: _Context, cleared, runner):
     finally:
         runner.add_seconds("fit", time.perf_counter() - t0)
     t0 = time.perf_counter()
-    after = deviation_samples(refined.untangled, refined.layered.layer.hexes, c.surface, c.dist)[1]
+    after = deviation_samples(refined.untangled, refined.layered.layer.hexes, c.surface, c.dist,
+                              quads=refined.boundary_quads)[1]
     runner.add_seconds("deviation", time.perf_counter() - t0)
     report.update(deviation_after=float(after.max()) if after.size else 0.0,
                   n_hexes_refined=int(refined.layered.layer.hexes.shape[0]))
@@ -622,7 +624,7 @@ def _deviation(attempt):
     if attempt.deviation is None:
         t0 = time.perf_counter()
         samples, dists = deviation_samples(attempt.points, attempt.hexes, attempt.context.surface,
-                                           attempt.context.dist)
+                                           attempt.context.dist, quads=attempt.hexes[attempt.n_core:, 4:])
         attempt.deviation = (float(dists.max()) if dists.size else 0.0, samples, dists)
         attempt.context.runner.add_seconds("deviation", time.perf_counter() - t0)
     return attempt.deviation
@@ -876,6 +878,12 @@ class _Start:
     untangle_report: dict
     warm: object = None  # the :class:`_Attempt` the nodes were placed from, or None
     surface_known: np.ndarray | None = None  # warm: (S,) bool surface nodes placed from it
+
+    @property
+    def boundary_quads(self) -> np.ndarray:
+        """(B, 4) the mesh's boundary quads: the outer faces (nodes 4-7) of the buffer hexes."""
+        layer = self.layered.layer
+        return layer.hexes[layer.buffer_hexes][:, 4:]
 
 
 def _start_of(c: _Context, core_in, timed, warm=None, max_hexes=None) -> _Start:

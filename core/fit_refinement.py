@@ -25,14 +25,15 @@ def surface_diagonal(surface) -> float:
     return float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
 
 
-def deviation_samples(points, hexes, surface, surface_index):
+def deviation_samples(points, hexes, surface, surface_index, quads=None):
     """``(samples (n, 3), distances (n,))`` of both directions, input units: the mesh
     boundary's samples with their distance to the surface (``surface_index``, a
     :class:`.distance.TriangleSurfaceDistance` of ``surface``), then the surface's samples with
     their distance to the mesh boundary. ``distances.max()`` is the two-sided Hausdorff
-    distance :func:`core.hausdorff.hausdorff` reports."""
+    distance :func:`core.hausdorff.hausdorff` reports. ``quads``: the mesh's boundary quads
+    when known (a final-stage mesh's: the outer faces of its buffer hexes)."""
     samples, distances, _ = two_sided_distances(points, hexes, surface.vertices, surface.triangles,
-                                                surface_index)
+                                                surface_index, quads=quads)
     return samples, distances
 
 

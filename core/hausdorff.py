@@ -38,13 +38,16 @@ def surface_to_boundary(points, hexes, surface_vertices, surface_triangles, quad
     return samples, TriangleSurfaceDistance(points, tris).closest_points(samples)[0]
 
 
-def two_sided_distances(points, hexes, surface_vertices, surface_triangles, surface_index=None):
+def two_sided_distances(points, hexes, surface_vertices, surface_triangles, surface_index=None, quads=None):
     """``(samples (n, 3), distances (n,), n_mesh)``, input units: first the mesh boundary's
     samples (:func:`face_samples` of its quads) with their unsigned distance to the surface
     (``surface_index``, a :class:`.distance.TriangleSurfaceDistance` of it, built when None),
     then the surface's samples with their distance to the boundary; ``n_mesh`` is the number of
-    boundary samples. ``distances.max()`` is the two-sided Hausdorff distance."""
-    quads, _ = boundary_quads(hexes)
+    boundary samples. ``distances.max()`` is the two-sided Hausdorff distance. ``quads``: the
+    boundary quads of ``hexes`` when the caller knows them (any order and orientation; found
+    from ``hexes`` when None: 0.4 s of a 3 s measurement at 200k hexes)."""
+    if quads is None:
+        quads, _ = boundary_quads(hexes)
     surf = surface_index or TriangleSurfaceDistance(surface_vertices, surface_triangles)
     mesh_samples = face_samples(points, quads)
     to_surface = surf.closest_points(mesh_samples)[0]

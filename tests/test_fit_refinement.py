@@ -29,6 +29,25 @@ def test_deviation_samples_give_the_two_sided_hausdorff_distance():
     assert np.isclose(surface_diagonal(context.surface) * h["max_rel"], h["max"])
 
 
+def test_a_final_meshs_boundary_is_its_buffer_hexes_outer_faces():
+    """The final stage measures the deviation on the buffer hexes' outer faces (nodes 4-7)
+    instead of searching the boundary: the same quads, so the same distances."""
+    from core.topology import boundary_quads
+    from test_recut import _first_attempt
+
+    _, context, _, first = _first_attempt()
+    found, _ = boundary_quads(first.hexes)
+    outer = first.hexes[first.n_core:, 4:]
+
+    def as_set(quads):
+        return sorted(map(tuple, np.sort(quads, axis=1).tolist()))
+
+    assert len(outer) == len(found) and as_set(outer) == as_set(found)
+    s0, d0 = deviation_samples(first.points, first.hexes, context.surface, context.dist)
+    s1, d1 = deviation_samples(first.points, first.hexes, context.surface, context.dist, quads=outer)
+    assert d0.size == d1.size and d0.max() == d1.max() and np.isclose(d0.mean(), d1.mean(), rtol=1e-12)
+
+
 def test_far_leaves_are_the_leaves_holding_the_far_samples():
     # max_level 4 (root side 32 G), seeded at the origin and strongly balanced: level-4 leaves
     # (side 2, the deepest) in [0, 8)^3, level 3 (side 4) in the rest of [0, 16)^3, level 2
