@@ -876,14 +876,9 @@ class _Start:
     points: np.ndarray  # after relaxation (or the warm placement), before untangling
     untangled: np.ndarray
     untangle_report: dict
+    boundary_quads: np.ndarray  # (B, 4) the outer faces (nodes 4-7) of the buffer hexes
     warm: object = None  # the :class:`_Attempt` the nodes were placed from, or None
     surface_known: np.ndarray | None = None  # warm: (S,) bool surface nodes placed from it
-
-    @property
-    def boundary_quads(self) -> np.ndarray:
-        """(B, 4) the mesh's boundary quads: the outer faces (nodes 4-7) of the buffer hexes."""
-        layer = self.layered.layer
-        return layer.hexes[layer.buffer_hexes][:, 4:]
 
 
 def _start_of(c: _Context, core_in, timed, warm=None, max_hexes=None) -> _Start:
@@ -897,8 +892,8 @@ def _start_of(c: _Context, core_in, timed, warm=None, max_hexes=None) -> _Start:
         raise _OverCount(layer.hexes.shape[0])
     project = closest_point_projector(c.dist)
     surface_known = None
+    surface_quads = layer.hexes[layer.buffer_hexes][:, 4:]
     if warm is None:
-        surface_quads = layer.hexes[layer.buffer_hexes][:, 4:]
         relaxed = timed("relax", relax_outer_layers, layer.points, layer.hexes, layer.surface_nodes, surface_quads,
                         project)
     else:
@@ -908,8 +903,8 @@ def _start_of(c: _Context, core_in, timed, warm=None, max_hexes=None) -> _Start:
         "untangle", untangle_rounds, relaxed, layer.hexes, layer.surface_nodes, closest_with_normal,
         cancel=c.runner.cancel
     )
-    return _Start(c, np.asarray(core_in, dtype=bool), layered, relaxed, untangled, untangle_report, warm,
-                  surface_known)
+    return _Start(c, np.asarray(core_in, dtype=bool), layered, relaxed, untangled, untangle_report, surface_quads,
+                  warm, surface_known)
 
 
 def _optimised(start: _Start, time_budget, timed, opt_stage, hand_over=False, best_sj=None) -> _Attempt:
