@@ -379,7 +379,7 @@ def _improve_from(best, spent, top_level):
         return sum(a["kind"] == kind and "branch" not in a for a in attempts)
 
     def count_limit(than):
-        return _count_limit(than, settings)
+        return _count_limit(than.hexes.shape[0], settings)
 
     def within_count(attempt, than):
         return _within_count(attempt, than, settings)
@@ -474,17 +474,17 @@ def _improve_from(best, spent, top_level):
     return best, attempts, spent
 
 
-def _count_limit(than, settings):
-    """With ``target_hexes``: the most hexes an attempt replacing ``than`` may have (the
-    count's slack ``TARGET_HEXES_SLACK``, or no more than ``than``); else None."""
+def _count_limit(n_hexes, settings):
+    """With ``target_hexes``: the most hexes a mesh replacing one of ``n_hexes`` may have (the
+    count's slack ``TARGET_HEXES_SLACK``, or no more than ``n_hexes``); else None."""
     if settings.target_hexes is None:
         return None
-    return max((1 + TARGET_HEXES_SLACK) * settings.target_hexes, than.hexes.shape[0])
+    return max((1 + TARGET_HEXES_SLACK) * settings.target_hexes, n_hexes)
 
 
 def _within_count(attempt, than, settings):
     """``attempt`` has no more hexes than :func:`_count_limit` allows in place of ``than``."""
-    limit = _count_limit(than, settings)
+    limit = _count_limit(than.hexes.shape[0], settings)
     return limit is None or attempt.hexes.shape[0] <= limit
 
 
@@ -574,24 +574,16 @@ def _fitted_start(c: _Context, cleared, runner):
     bound = c.settings.max_deviation * surface_diagonal(c.surface)
     if bound <= 0:
         return start, None
-    t0 = time.perf_counter()
-    samples, dists = deviation_samples(start.untangled, start.layered.layer.hexes, c.surface, c.dist,
-                                       quads=start.boundary_quads)
-    worst = float(dists.max()) if dists.size else 0.0
-    leaves = np.zeros(0, np.int64)
-    if worst > bound:
-        leaves = fill_concave_notches(c.octree, far_leaves(c.octree, samples, dists, FIT_MARGIN * bound))
-    runner.add_seconds("deviation", time.perf_counter() - t0)
+    worst, samples, dists = _measured_deviation(c, start.untangled, start.layered.layer.hexes, start.boundary_quads)
     if worst <= bound:
         return start, None
+    leaves = fill_concave_notches(c.octree, far_leaves(c.octree, samples, dists, FIT_MARGIN * bound))
     n_before = int(start.layered.layer.hexes.shape[0])
     report = {"deviation_before": worst, "n_split_leaves": int(leaves.size), "n_hexes_before": n_before,
               "n_hexes": n_before, "taken": False}
     if not leaves.size:
         return start, report
-    limit = None
-    if c.settings.target_hexes is not None:
-        limit = max((1 + TARGET_HEXES_SLACK) * c.settings.target_hexes, n_before)
+    limit = _count_limit(n_before, c.settings)
     timed = _untimed(runner, "fit_first")
     t0 = time.perf_counter()
     try:
@@ -604,12 +596,8 @@ def _fitted_start(c: _Context, cleared, runner):
         return start, report
     finally:
         runner.add_seconds("fit", time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    after = deviation_samples(refined.untangled, refined.layered.layer.hexes, c.surface, c.dist,
-                              quads=refined.boundary_quads)[1]
-    runner.add_seconds("deviation", time.perf_counter() - t0)
-    report.update(deviation_after=float(after.max()) if after.size else 0.0,
-                  n_hexes_refined=int(refined.layered.layer.hexes.shape[0]))
+    after = _measured_deviation(c, refined.untangled, refined.layered.layer.hexes, refined.boundary_quads)[0]
+    report.update(deviation_after=after, n_hexes_refined=int(refined.layered.layer.hexes.shape[0]))
     if report["deviation_after"] > bound:
         return start, report
     report.update(n_hexes=report["n_hexes_refined"], taken=True)
@@ -618,16 +606,22 @@ def _fitted_start(c: _Context, cleared, runner):
 
 def _deviation(attempt):
     """``(max, samples, distances)``: the two-sided deviation of ``attempt`` from the surface
-    (:func:`.fit_refinement.deviation_samples`), input units; measured once per attempt, its
-    seconds added to the stage ``deviation`` (the fit rule and the attempts' comparisons
-    measure it between the timed stages: bumpy_torus at the authors' count 1.9 s)."""
+    (:func:`_measured_deviation`), measured once per attempt (the fit rule and the attempts'
+    comparisons measure it between the timed stages: bumpy_torus at the authors' count 1.9 s)."""
     if attempt.deviation is None:
-        t0 = time.perf_counter()
-        samples, dists = deviation_samples(attempt.points, attempt.hexes, attempt.context.surface,
-                                           attempt.context.dist, quads=attempt.hexes[attempt.n_core:, 4:])
-        attempt.deviation = (float(dists.max()) if dists.size else 0.0, samples, dists)
-        attempt.context.runner.add_seconds("deviation", time.perf_counter() - t0)
+        attempt.deviation = _measured_deviation(attempt.context, attempt.points, attempt.hexes,
+                                                attempt.hexes[attempt.n_core:, 4:])
     return attempt.deviation
+
+
+def _measured_deviation(c: _Context, points, hexes, boundary_quads):
+    """``(max, samples, distances)``: the two-sided deviation of a mesh of ``c`` from its
+    surface (:func:`.fit_refinement.deviation_samples`; ``boundary_quads``: the outer faces of
+    the buffer hexes), input units; its seconds are added to the stage ``deviation``."""
+    t0 = time.perf_counter()
+    samples, dists = deviation_samples(points, hexes, c.surface, c.dist, quads=boundary_quads)
+    c.runner.add_seconds("deviation", time.perf_counter() - t0)
+    return (float(dists.max()) if dists.size else 0.0, samples, dists)
 
 
 def _refinement_affordable(left, n_hexes, settings):
