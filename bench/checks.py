@@ -203,6 +203,17 @@ def _applies(target: SpeedTarget, rep: dict, ref: dict | None) -> bool:
     return run_kind(rep, ref) == target.at
 
 
+def _optimiser_pace(rep: dict) -> str:
+    """``"; optimiser W work s in X s"`` where the report has both (``""`` otherwise): the budget
+    is counted in work seconds (:mod:`core.workclock`), so this says how fast the machine did
+    the same work; a run ended by its budget takes about the same work seconds everywhere."""
+    fin = rep.get("final") or {}
+    work, wall = fin.get("work_seconds"), fin.get("optimiser_wall_seconds")
+    if work is None or wall is None:
+        return ""
+    return f"; optimiser {float(work):.1f} work s in {float(wall):.1f} s"
+
+
 def speed_verdicts(rows: list[dict], refs: dict) -> list[Verdict]:
     """One verdict per (target, row it applies to); targets no row applies to are left out."""
     out = []
@@ -216,6 +227,7 @@ def speed_verdicts(rows: list[dict], refs: dict) -> list[Verdict]:
             if target.rss_mb is not None:
                 ok = ok and rss is not None and rss <= target.rss_mb
                 text += f", {rss or 0:.0f} MB (target {target.rss_mb:g} MB)"
+            text += _optimiser_pace(rep)
             out.append(Verdict(target.name, ok, text))
     return out
 

@@ -235,6 +235,8 @@ def finish(surface, octree, points, hexes, cell_data, settings, runner, distance
         # the optimisers' work seconds in all (of settings.time_budget; a run ends at the
         # first check past it), the restart's included
         "work_seconds": round(spent + sum(a["work_seconds"] for a in attempts if a["kind"] == "restart"), 4),
+        # the wall seconds the optimisations of those work seconds took (machine-dependent)
+        "optimiser_wall_seconds": round(runner.extra.pop("optimiser_wall_seconds", 0.0), 4),
         # ``finish()`` ended the optimisation early (:func:`.pipeline.generate`)
         "finished_early": bool(runner.finished_early),
         # inverted hexes left by the optimisation, untangled off the surface (:mod:`.rescue`)
@@ -969,6 +971,9 @@ def _optimised(start: _Start, time_budget, timed, opt_stage, hand_over=False, be
     # an attempt's progress names the best mesh it competes with (what "finish now" keeps)
     best_note = "" if best_sj is None else f"; best mesh so far {best_sj:.4f}"
     new_points, opt_report = timed("optimise", run_opt)
+    # the optimisers' wall seconds in all (``report["final"]["optimiser_wall_seconds"]``): with
+    # their work seconds, how fast this machine did the budgeted work (:mod:`.workclock`)
+    runner.extra["optimiser_wall_seconds"] = runner.extra.get("optimiser_wall_seconds", 0.0) + opt_report["wall_seconds"]
     return _Attempt(
         points=new_points,
         hexes=layer.hexes,

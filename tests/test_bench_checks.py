@@ -181,3 +181,13 @@ def test_bench_check_flag_sets_the_exit_status(tmp_path):
     bad = subprocess.run(cmd + ["--check"], capture_output=True, text=True)
     assert bad.returncode == 1 and "min SJ: 0.5000 (authors 0.57)" in bad.stdout
     assert subprocess.run(cmd, capture_output=True, text=True).returncode == 0
+
+
+def test_a_speed_line_says_how_fast_the_optimiser_did_its_work_seconds():
+    default = changed(("settings",), {"target_hexes": None, "cell_size": 0.3, "stage": "final"})
+    (v,) = checks.speed_verdicts([default], {"bunny": REF})
+    assert "work s" not in v.measured  # an older report without the fields: nothing made up
+    paced = changed(("final",), {"optimisation": {"wall_guard": False}, "work_seconds": 120.07,
+                                 "optimiser_wall_seconds": 55.04}, default)
+    (v,) = checks.speed_verdicts([paced], {"bunny": REF})
+    assert v.measured.endswith("; optimiser 120.1 work s in 55.0 s")

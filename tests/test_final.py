@@ -86,6 +86,18 @@ def test_bone_deviation_measurements_are_timed_as_their_stage(bone):
     assert result.report["seconds"]["deviation"] > 0
 
 
+def test_bone_optimiser_wall_seconds_add_up_over_its_optimisations(bone):
+    _, result = bone
+    fin, rep = result.report["final"], result.report
+    optimising = sum(rep["seconds"].get(k, 0.0) for k in ("optimise", "fit", "refine", "recut", "resume", "restart"))
+    # every optimisation's own wall time, summed: within the optimising stages' time (which also
+    # holds their rebuilds) and at least the last optimisation's
+    assert fin["optimisation"]["wall_seconds"] <= fin["optimiser_wall_seconds"] <= optimising + 1e-3
+    if fin["attempts"]:
+        assert fin["optimiser_wall_seconds"] > fin["optimisation"]["wall_seconds"]
+    assert "optimiser_wall_seconds" not in rep  # the final report's field only
+
+
 def test_bone_output_is_in_input_units(bone):
     surface, result = bone
     lo, hi = surface.bbox
