@@ -16,7 +16,7 @@ from test_recut import assert_best_attempt_kept
 from core.errors import CancelledError
 from core.exchange import read_surface
 from core.hausdorff import hausdorff
-from core.pipeline import generate
+from core.pipeline import OPTIMISING_STAGES, generate
 from core.samples import icosphere, nested_spheres, two_spheres
 from core.settings import Settings
 from core.surface import Surface
@@ -89,7 +89,7 @@ def test_bone_deviation_measurements_are_timed_as_their_stage(bone):
 def test_bone_optimiser_wall_seconds_add_up_over_its_optimisations(bone):
     _, result = bone
     fin, rep = result.report["final"], result.report
-    optimising = sum(rep["seconds"].get(k, 0.0) for k in ("optimise", "fit", "refine", "recut", "resume", "restart"))
+    optimising = sum(rep["seconds"].get(k, 0.0) for k in OPTIMISING_STAGES)
     # every optimisation's own wall time, summed: within the optimising stages' time (which also
     # holds their rebuilds) and at least the last optimisation's
     assert fin["optimisation"]["wall_seconds"] <= fin["optimiser_wall_seconds"] <= optimising + 1e-3
