@@ -43,35 +43,52 @@ _BLOCK = 4096
 _MIN_THREADED_BLOCKS = 4
 
 
-def _frame_energy(p, hexes, delta):
+class FrameNodes:
+    """The corner frames' nodes of hexes ``(K, 8)``, gathered once for many energy evaluations:
+    ``nodes`` ``(K, 8, 4)`` (origin, a end, b end, c end of each of the 8 corner frames) and
+    the same node-major, ``(4, K, 8)`` contiguous, so each frame node's coordinates gather into
+    one contiguous ``(K, 8)`` array."""
+
+    def __init__(self, hexes):
+        self.nodes = hexes[:, CORNER_FRAME_NODES]
+        self.node_major = np.ascontiguousarray(np.moveaxis(self.nodes, 2, 0))
+
+    def __len__(self):
+        return self.nodes.shape[0]
+
+
+def _frame_energy(p, hexes, delta, frames=None):
     """Energy (scalar), the frames' nodes ``(K, 8, 4)`` and node gradient contributions
     ``(K, 8 frames, 4 nodes, 3)`` of the hexes ``(K, 8)`` at points ``p`` (n, 3); ``delta``
-    (K,) regularisation per hex.
+    (K,) regularisation per hex; ``frames``: their :class:`FrameNodes` when the caller keeps
+    them over many calls (built here when None).
 
-    Works on one contiguous (K, 8) array per coordinate (structure of arrays): about 2x faster
-    than (K, 8, 3) arrays whose last axis is too short for numpy's inner loops. Blocks of
-    hexes run in parallel threads; the per-frame energies are summed once, over the whole
-    array, so the value does not depend on the blocks.
+    Works on one contiguous (K, 8) array per coordinate and frame node (structure of arrays):
+    about 2x faster than (K, 8, 3) arrays whose last axis is too short for numpy's inner
+    loops. Blocks of hexes run in parallel threads, each writing its rows of the gradient;
+    the per-frame energies are summed once, over the whole array, so the value does not
+    depend on the blocks.
     """
-    nodes = hexes[:, CORNER_FRAME_NODES]  # (K,8,4): origin, a end, b end, c end
+    frames = FrameNodes(hexes) if frames is None else frames
     coords = [np.ascontiguousarray(p[:, k]) for k in range(3)]
-    eta = np.empty(nodes.shape[:2])
-    g = np.empty(nodes.shape + (3,))
+    eta = np.empty(frames.nodes.shape[:2])
+    g = np.empty(frames.nodes.shape + (3,))
 
     def block(sl):
-        eta[sl], g[sl] = _frame_terms(coords, nodes[sl], delta[sl])
+        eta[sl] = _frame_terms(coords, frames.node_major[:, sl], delta[sl], g[sl])
 
-    map_blocks(block, len(nodes), _BLOCK, min_blocks=_MIN_THREADED_BLOCKS)
-    return float(eta.sum()), nodes, g
+    map_blocks(block, len(frames), _BLOCK, min_blocks=_MIN_THREADED_BLOCKS)
+    return float(eta.sum()), frames.nodes, g
 
 
-def _frame_terms(coords, nodes, delta):
-    """Per-frame energies ``(k, 8)`` and gradients ``(k, 8, 4, 3)`` of one block (see
-    :func:`_frame_energy`); ``coords`` the three coordinate arrays of all points."""
-    comp = [x[nodes] for x in coords]  # 3 x (k,8,4)
-    a = tuple(x[:, :, 1] - x[:, :, 0] for x in comp)
-    b = tuple(x[:, :, 2] - x[:, :, 0] for x in comp)
-    c = tuple(x[:, :, 3] - x[:, :, 0] for x in comp)
+def _frame_terms(coords, node_major, delta, g):
+    """Per-frame energies ``(k, 8)`` of one block (see :func:`_frame_energy`), writing its
+    gradients into ``g`` ``(k, 8, 4, 3)``; ``coords`` the three coordinate arrays of all
+    points, ``node_major`` the block's frame nodes ``(4, k, 8)``."""
+    comp = [np.take(x, node_major) for x in coords]  # 3 x (4, k, 8)
+    a = tuple(x[1] - x[0] for x in comp)
+    b = tuple(x[2] - x[0] for x in comp)
+    c = tuple(x[3] - x[0] for x in comp)
     bxc = _cross3(b, c)
     cxa = _cross3(c, a)
     axb = _cross3(a, b)
@@ -89,7 +106,6 @@ def _frame_terms(coords, nodes, delta):
     eta = f2 / (3.0 * s23)
     coef_lin = (2.0 / 3.0) / s23
     coef_det = (-(2.0 / 9.0) * f2 * dsigma) / (s23 * sigma)
-    g = np.empty(nodes.shape + (3,))
     for k in range(3):
         g1 = coef_lin * a[k] + coef_det * bxc[k]
         g2 = coef_lin * b[k] + coef_det * cxa[k]
@@ -98,7 +114,7 @@ def _frame_terms(coords, nodes, delta):
         g[:, :, 2, k] = g2
         g[:, :, 3, k] = g3
         g[:, :, 0, k] = -(g1 + g2 + g3)
-    return eta, g
+    return eta
 
 
 def dot_1d(a, b) -> float:
@@ -260,6 +276,7 @@ def untangle(
             (np.ones(int(keep.sum())), (local[slot_node[keep]], slot[keep])), shape=(nodes.size, slot.size)
         )
 
+    frames = FrameNodes(sub_local)  # the energy's frame nodes, gathered once for every evaluation
     scatter_interior = scatter_for(interior)
     scatter_surface = scatter_for(surf)
     for delta_rel in deltas:
@@ -283,7 +300,7 @@ def untangle(
 
         def fun(z):
             q = unpack(z)
-            e, _, g = _frame_energy(q, sub_local, delta)
+            e, _, g = _frame_energy(q, sub_local, delta, frames)
             g = g.reshape(-1, 3)
             gi = scatter_interior @ g
             gs = scatter_surface @ g
