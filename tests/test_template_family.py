@@ -10,7 +10,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tools"))
@@ -38,20 +37,8 @@ def test_the_authors_templates_have_the_minimum_the_readme_names():
 
 
 def _dual_with(data, octree):
-    text = json.dumps(data)
-
-    class _Data:
-        def read_text(self, encoding=None):
-            return text
-
-    saved = templates.DATA
-    templates.DATA = _Data()
-    templates.load_templates.cache_clear()
-    try:
+    with tf.installed(data):
         return build_dual(octree)
-    finally:
-        templates.DATA = saved
-        templates.load_templates.cache_clear()
 
 
 #: graded random octrees whose dual meshes hold every template kind between them

@@ -25,6 +25,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import json
 import os
@@ -142,15 +143,11 @@ def search(edge_ratio_cap, free_height=False):
     return dict(zip(names, (float(v) for v in best)))
 
 
-def dual_check(model, params):
-    """Conformity, vertex count and min SJ of ``model``'s dual mesh with the re-placed points."""
-    import core
-    from core.settings import Settings
-    from core.topology import conformity
-
-    shared = Path(os.environ.get("HEXMESH_SHARED", ROOT.parent / "shared"))
-    surface = core.read_surface(shared / "bench" / "surfaces" / f"{model}_tri.raw")
-    text = json.dumps(family(**params))
+@contextlib.contextmanager
+def installed(data):
+    """Within the block, :func:`core.templates.load_templates` (and so the dual mesh) reads the
+    templates ``data`` instead of the bundled file; the bundled ones come back afterwards."""
+    text = json.dumps(data)
 
     class _Data:
         def read_text(self, encoding=None):
@@ -160,10 +157,22 @@ def dual_check(model, params):
     templates.DATA = _Data()
     templates.load_templates.cache_clear()
     try:
-        res = core.generate(surface, Settings(stage="dual"))
+        yield
     finally:
         templates.DATA = saved
         templates.load_templates.cache_clear()
+
+
+def dual_check(model, params):
+    """Conformity, vertex count and min SJ of ``model``'s dual mesh with the re-placed points."""
+    import core
+    from core.settings import Settings
+    from core.topology import conformity
+
+    shared = Path(os.environ.get("HEXMESH_SHARED", ROOT.parent / "shared"))
+    surface = core.read_surface(shared / "bench" / "surfaces" / f"{model}_tri.raw")
+    with installed(family(**params)):
+        res = core.generate(surface, Settings(stage="dual"))
     return conformity(res.hexes).ok, len(res.points), float(scaled_jacobian(res.points, res.hexes).min())
 
 
