@@ -1,6 +1,7 @@
 """core.repair: validation and repair of triangle surfaces, one test per case (issue 6)."""
 
 import json
+import re
 import warnings
 
 import numpy as np
@@ -721,19 +722,18 @@ def test_a_surface_tangled_all_over_is_searched_in_bounded_time_and_memory():
     assert set(map(tuple, early.pairs.tolist())) <= set(map(tuple, full.pairs.tolist()))
     capped = find_self_intersections(v, t, max_candidates=1000)
     assert not capped.complete and len(capped) == 0
-    import core.repair as repair_module
+    from core.repair import MAX_SELF_INTERSECTIONS
 
     mild = v + np.random.default_rng(1).normal(scale=0.02, size=v.shape)  # a few crossings: counted exactly
     exact = find_self_intersections(mild, t)
     assert exact.complete and 0 < len(exact) < 500
     assert f"{len(exact)} intersecting triangle pair" in validate(mild, t).summary()
-    old = repair_module.MAX_SELF_INTERSECTIONS
-    try:
-        repair_module.MAX_SELF_INTERSECTIONS = 100
-        summary = validate(shaken, t).summary()
-        assert "self-intersects: at least " in summary and "(the search stopped there)" in summary
-    finally:
-        repair_module.MAX_SELF_INTERSECTIONS = old
+    # the tangled one: validation stops past the limit (at the end of a search chunk) and says so
+    summary = validate(shaken, t).summary()
+    stopped = re.search(r"self-intersects: at least ([\d,]+) intersecting triangle pairs \(the search stopped there\)",
+                        summary)
+    assert stopped, summary
+    assert MAX_SELF_INTERSECTIONS <= int(stopped.group(1).replace(",", "")) < len(full)
 
 
 def test_too_many_overlapping_triangles_to_check_is_refused(monkeypatch):
