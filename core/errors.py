@@ -18,7 +18,8 @@ class SurfaceError(HexMeshError):
 
 
 class StageNotAvailableError(HexMeshError):
-    """A pipeline stage was requested that this version does not provide."""
+    """A pipeline stage was requested that this installation cannot run (its modules failed to
+    import); the message names the import error."""
 
 
 class CancelledError(HexMeshError):

@@ -288,11 +288,11 @@ def generate(surface, settings: Settings | None = None, progress=None, cancel=No
     if settings.stage == "final":
         try:
             from . import final  # noqa: F401
-        except ImportError:
+        except ImportError as exc:  # a broken install (a module or one of its packages missing)
             raise StageNotAvailableError(
-                "the final stage (clearing, buffer layer, optimisation) is not implemented yet; "
-                "use stage 'dual' or 'octree'"
-            ) from None
+                f"the final stage (clearing, buffer layer, optimisation) could not be loaded ({exc}); "
+                "reinstall HexMesh, or use stage 'dual' or 'octree'"
+            ) from exc
     runner = _Runner(progress, cancel, finish)
     t_start = time.perf_counter()
     runner.step("check", 0.0, "checking and repairing the surface")

@@ -242,3 +242,16 @@ def test_a_rotated_cube_says_the_fit_refinement_was_not_kept():
     fits = [a for a in r.report["final"]["attempts"] if a["kind"] == "fit" and "branch" not in a]
     assert fits and not any(a["kept"] for a in fits)
     assert [w for w in r.report["warnings"] if "fit refinement to" in w and "was not kept" in w], r.report["warnings"]
+
+
+def test_a_final_stage_that_cannot_be_loaded_says_why_and_what_still_works(torus, monkeypatch):
+    import sys
+
+    import core
+    from core.errors import StageNotAvailableError
+
+    monkeypatch.delattr(core, "final", raising=False)
+    monkeypatch.setitem(sys.modules, "core.final", None)  # its import raises ImportError
+    with pytest.raises(StageNotAvailableError, match=r"could not be loaded \(.*core\.final.*\).*stage 'dual' or 'octree'"):
+        generate(torus, Settings(resolution=8))
+    assert generate(torus, Settings(resolution=8, stage="dual")).hexes.shape[0] > 0
