@@ -12,7 +12,7 @@ in input units. Two rules from the method:
   sliver.
 
 Every corner that passes the vertex rule is inside, so the vertex rule implies the
-signed-distance rule: using both is the vertex rule. See README "Clearing" for the
+signed-distance rule: using both is the vertex rule. See docs/method-choices.md, "Clearing", for the
 measurements behind the default.
 """
 

@@ -141,14 +141,14 @@ RESTART_MIN_SHARE = 0.4
 #: tables (session 21): mean min SJ +0.0020 at default density and +0.0021 at the authors'
 #: counts with 4 rings (2: +0.0035 / +0.0007; 1: -0.0001; 8: +0.0017 with fertility below
 #: the authors'): within the spread of a few hundredths, but fertility, the tightest row,
-#: 0.588 -> 0.608 (README, Method choices)
+#: 0.588 -> 0.608 (docs/method-choices.md)
 SWEEP_RINGS = 4
 #: the optimisers aim at (their objectives' target, :class:`.optimize.OptimizeOptions`
 #: ``target_sj``) the quality target or this, whichever is higher; a lower quality target only
 #: ends the same run sooner (``stop_sj``). Aiming at a low target itself pushes fewer hexes up
 #: and gets there later, if at all: the bunny at default density with ``quality_target`` 0.57
 #: ended at 0.5694 after 30.9 s aiming at 0.57 (session 25), where the run aiming at 0.65 is
-#: past 0.57 after 13 s (README, Method choices: "A lower quality target ends the run sooner")
+#: past 0.57 after 13 s (docs/method-choices.md: "A lower quality target ends the run sooner")
 AIM_SJ_FLOOR = 0.65
 
 

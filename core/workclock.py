@@ -58,8 +58,8 @@ import numpy as np
 #: kernels since the fit, on two machines alike (charged / wall time: LPs 2.4x, energy 1.6x on
 #: the bunny run of the module docstring; 6.6x and 3.8x on four recorded runs of session 24),
 #: so they were charged 1.5-1.7 times what the energy kernels were for the same wall time. With
-#: 0.6 both tables rose on 12 of 28 rows and fell on none by more than 2e-5 (README, Method
-#: choices: "The time budget counts work").
+#: 0.6 both tables rose on 12 of 28 rows and fell on none by more than 2e-5 (docs/method-choices.md:
+#: "The time budget counts work").
 COSTS = {
     "hexes": (3.9e-4, 8.2e-7),  # a quality kernel (SJ, frames, edges, gradients), per hex
     "energy": (1.9e-4, 4.1e-6),  # the energy (+ gradient) kernels, per hex

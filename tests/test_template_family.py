@@ -1,7 +1,7 @@
-"""The template-geometry measurement (``tools/template_family.py``, README "Template geometry").
+"""The template-geometry measurement (``tools/template_family.py``, docs/method-choices.md, "Template geometry").
 
 Its family must reproduce the bundled templates at the authors' parameters, and a re-placement
-within it must keep the dual mesh conforming with the same vertices: the README's numbers rest
+within it must keep the dual mesh conforming with the same vertices: the numbers there rest
 on both.
 """
 

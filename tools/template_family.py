@@ -1,4 +1,4 @@
-"""Measure re-placed transition-template points (README, Method choices, "Template geometry").
+"""Measure re-placed transition-template points (docs/method-choices.md, "Template geometry").
 
 The templates' points (``core/data/templates.json``, local frame of :mod:`core.templates`) are
 moved within a five-parameter family:
